@@ -1,0 +1,53 @@
+//! Readers: each turns one input format into scene types or a typed error that names
+//! the file, the place and the problem. Writers write atomically (temp file + rename).
+
+pub mod atomic;
+
+pub use atomic::write_atomic;
+
+use std::path::PathBuf;
+
+/// Any failure to read or write an input or output file.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    /// The file could not be opened, read or written.
+    #[error("{path}: {source}")]
+    Os {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file was read but its contents are wrong; `place` says where.
+    #[error("{path}: {place}: {problem}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// Where in the file (a line, a key, a byte offset, a frame).
+        place: String,
+        /// What is wrong.
+        problem: String,
+    },
+}
+
+impl IoError {
+    /// A format error at a place in a file.
+    pub fn format(
+        path: impl Into<PathBuf>,
+        place: impl Into<String>,
+        problem: impl Into<String>,
+    ) -> Self {
+        IoError::Format {
+            path: path.into(),
+            place: place.into(),
+            problem: problem.into(),
+        }
+    }
+    /// An OS error on a file.
+    pub fn os(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        IoError::Os {
+            path: path.into(),
+            source,
+        }
+    }
+}
