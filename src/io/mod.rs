@@ -2,6 +2,7 @@
 //! the file, the place and the problem. Writers write atomically (temp file + rename).
 
 pub mod atomic;
+pub mod dnerf;
 
 pub use atomic::write_atomic;
 

@@ -1,0 +1,508 @@
+//! D-NeRF / NeRF-synthetic datasets: `transforms_{train,val,test}.json` with
+//! `camera_angle_x` and frames of `file_path` (no extension), `time` in [0, 1] and a
+//! camera-to-world `transform_matrix`; also nerfstudio's single `transforms.json` with
+//! `fl_x`/`fl_y`/`cx`/`cy`. Images are RGBA PNGs.
+
+use super::IoError;
+use crate::scene::Camera;
+use serde_json::Value;
+use std::path::{Component, Path, PathBuf};
+
+/// The largest image side accepted, so a corrupt header cannot ask for gigabytes.
+const MAX_SIDE: u32 = 16384;
+
+/// One view: an image file, its normalised time and its camera.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// The image file (resolved, inside the dataset folder).
+    pub image: PathBuf,
+    /// Normalised time in [0, 1].
+    pub time: f32,
+    /// The camera that saw it.
+    pub camera: Camera,
+}
+
+/// A dataset: frames per split ("train", "val", "test"; nerfstudio data has "train" only).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dataset {
+    /// The dataset folder.
+    pub root: PathBuf,
+    /// (split name, frames) in the order train, val, test, as present.
+    pub splits: Vec<(String, Vec<Frame>)>,
+    /// Image width shared by every frame.
+    pub width: u32,
+    /// Image height shared by every frame.
+    pub height: u32,
+}
+
+impl Dataset {
+    /// The frames of one split (empty when absent).
+    pub fn split(&self, name: &str) -> &[Frame] {
+        self.splits
+            .iter()
+            .find(|(n, _)| n == name)
+            .map_or(&[], |(_, f)| f.as_slice())
+    }
+}
+
+/// An RGBA image with channels in [0, 1], row-major from the top-left.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RgbaImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// pixels[y * width + x] = (r, g, b, a), straight (not premultiplied) alpha.
+    pub pixels: Vec<[f32; 4]>,
+}
+
+/// Reads a dataset folder: D-NeRF split files when present, else nerfstudio `transforms.json`.
+pub fn read(root: &Path) -> Result<Dataset, IoError> {
+    if !root.is_dir() {
+        return Err(IoError::format(
+            root,
+            "folder",
+            "not a dataset folder (expected transforms_train.json or transforms.json inside)",
+        ));
+    }
+    let mut splits = Vec::new();
+    for name in ["train", "val", "test"] {
+        let p = root.join(format!("transforms_{name}.json"));
+        if p.exists() {
+            splits.push((name.to_string(), read_split(root, &p)?));
+        }
+    }
+    if splits.is_empty() {
+        let p = root.join("transforms.json");
+        if !p.exists() {
+            return Err(IoError::format(
+                root,
+                "folder",
+                "no transforms_train.json or transforms.json",
+            ));
+        }
+        splits.push(("train".to_string(), read_split(root, &p)?));
+    }
+    let (mut width, mut height) = (0, 0);
+    for (_, frames) in &splits {
+        for f in frames {
+            if width == 0 {
+                (width, height) = (f.camera.width, f.camera.height);
+            } else if (f.camera.width, f.camera.height) != (width, height) {
+                return Err(IoError::format(
+                    &f.image,
+                    "image size",
+                    format!(
+                        "{}x{} differs from the dataset's {width}x{height}",
+                        f.camera.width, f.camera.height
+                    ),
+                ));
+            }
+        }
+    }
+    if splits.iter().all(|(_, f)| f.is_empty()) {
+        return Err(IoError::format(root, "frames", "the dataset has no frames"));
+    }
+    Ok(Dataset {
+        root: root.to_path_buf(),
+        splits,
+        width,
+        height,
+    })
+}
+
+fn read_split(root: &Path, path: &Path) -> Result<Vec<Frame>, IoError> {
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
+    let json: Value = serde_json::from_str(&text).map_err(|e| {
+        IoError::format(
+            path,
+            format!("line {} column {}", e.line(), e.column()),
+            e.to_string(),
+        )
+    })?;
+    let frames = json
+        .get("frames")
+        .and_then(Value::as_array)
+        .ok_or_else(|| IoError::format(path, "frames", "missing or not an array"))?;
+    let num = |v: &Value, key: &str| v.get(key).and_then(Value::as_f64);
+    let mut out = Vec::with_capacity(frames.len());
+    let mut prev_time = f32::NEG_INFINITY;
+    for (i, fr) in frames.iter().enumerate() {
+        let place = |k: &str| format!("frames[{i}].{k}");
+        let rel = fr
+            .get("file_path")
+            .and_then(Value::as_str)
+            .ok_or_else(|| IoError::format(path, place("file_path"), "missing or not a string"))?;
+        let image =
+            resolve_image(root, rel).map_err(|p| IoError::format(path, place("file_path"), p))?;
+        let (w, h) = image_size(&image)?;
+        let time = match fr.get("time") {
+            None if frames.len() == 1 => 0.0,
+            None => i as f64 / (frames.len() - 1) as f64,
+            Some(t) => t
+                .as_f64()
+                .ok_or_else(|| IoError::format(path, place("time"), "not a number"))?,
+        } as f32;
+        if !(0.0..=1.0).contains(&time) {
+            return Err(IoError::format(
+                path,
+                place("time"),
+                format!("{time} is outside [0, 1]"),
+            ));
+        }
+        if time < prev_time {
+            return Err(IoError::format(
+                path,
+                place("time"),
+                format!("{time} comes after {prev_time}: frames must be sorted by time"),
+            ));
+        }
+        prev_time = time;
+        let m = read_matrix(fr.get("transform_matrix"))
+            .map_err(|p| IoError::format(path, place("transform_matrix"), p))?;
+        let camera = if let Some(ax) = num(&json, "camera_angle_x") {
+            if !(ax > 0.0 && ax < std::f64::consts::PI) {
+                return Err(IoError::format(
+                    path,
+                    "camera_angle_x",
+                    format!("{ax} is not a field of view in (0, pi)"),
+                ));
+            }
+            Camera::from_fov_x(w, h, ax as f32, m)
+        } else {
+            // nerfstudio: intrinsics per frame or for the whole file.
+            let get = |k: &str| num(fr, k).or_else(|| num(&json, k));
+            let fx = get("fl_x").ok_or_else(|| {
+                IoError::format(path, "camera_angle_x", "no camera_angle_x and no fl_x")
+            })?;
+            let fy = get("fl_y").unwrap_or(fx);
+            let cx = get("cx").unwrap_or(w as f64 / 2.0);
+            let cy = get("cy").unwrap_or(h as f64 / 2.0);
+            if [fx, fy, cx, cy].iter().any(|v| !v.is_finite()) || fx <= 0.0 || fy <= 0.0 {
+                return Err(IoError::format(
+                    path,
+                    place("fl_x"),
+                    "intrinsics must be finite with positive focal lengths",
+                ));
+            }
+            Camera {
+                width: w,
+                height: h,
+                fx: fx as f32,
+                fy: fy as f32,
+                cx: cx as f32,
+                cy: cy as f32,
+                cam_to_world: m,
+            }
+        };
+        out.push(Frame {
+            image,
+            time,
+            camera,
+        });
+    }
+    Ok(out)
+}
+
+/// Resolves a frame's `file_path` inside `root`, refusing paths that leave it.
+fn resolve_image(root: &Path, rel: &str) -> Result<PathBuf, String> {
+    let rel_path = Path::new(rel);
+    if rel_path.components().any(|c| {
+        matches!(
+            c,
+            Component::ParentDir | Component::RootDir | Component::Prefix(_)
+        )
+    }) {
+        return Err(format!("{rel:?} leaves the dataset folder"));
+    }
+    let base = root.join(rel_path);
+    if base.extension().is_some() && base.is_file() {
+        return Ok(base);
+    }
+    let png = PathBuf::from(format!("{}.png", base.display()));
+    if png.is_file() {
+        return Ok(png);
+    }
+    Err(format!(
+        "image {} (or {}) does not exist",
+        png.display(),
+        base.display()
+    ))
+}
+
+fn read_matrix(v: Option<&Value>) -> Result<glam::Mat4, String> {
+    let rows = v
+        .and_then(Value::as_array)
+        .ok_or("missing or not a 4x4 array")?;
+    if rows.len() != 4 {
+        return Err(format!("{} rows, want 4", rows.len()));
+    }
+    let mut m = [[0f32; 4]; 4];
+    for (r, row) in rows.iter().enumerate() {
+        let row = row
+            .as_array()
+            .filter(|a| a.len() == 4)
+            .ok_or(format!("row {r} is not 4 numbers"))?;
+        for (c, x) in row.iter().enumerate() {
+            let x = x
+                .as_f64()
+                .ok_or(format!("row {r} column {c} is not a number"))?;
+            if !x.is_finite() {
+                return Err(format!("row {r} column {c} is not finite"));
+            }
+            m[r][c] = x as f32;
+        }
+    }
+    // JSON rows -> glam columns.
+    let mat = glam::Mat4::from_cols_array_2d(&m).transpose();
+    let rot = glam::Mat3::from_mat4(mat);
+    let det = rot.determinant();
+    if !(det.abs() > 1e-6) {
+        return Err(format!("the rotation part is singular (determinant {det})"));
+    }
+    if m[3] != [0.0, 0.0, 0.0, 1.0] {
+        return Err("the last row is not (0, 0, 0, 1)".into());
+    }
+    Ok(mat)
+}
+
+/// Width and height from the PNG header, refusing absurd sizes before anything is decoded.
+fn image_size(path: &Path) -> Result<(u32, u32), IoError> {
+    let (w, h) = image::image_dimensions(path)
+        .map_err(|e| IoError::format(path, "header", e.to_string()))?;
+    if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
+        return Err(IoError::format(
+            path,
+            "header",
+            format!("image size {w}x{h} is outside 1..{MAX_SIDE}"),
+        ));
+    }
+    Ok((w, h))
+}
+
+/// Decodes a frame's RGBA image; an image without an alpha channel is an error
+/// (riggs needs the silhouette).
+pub fn load_image(path: &Path) -> Result<RgbaImage, IoError> {
+    let (w, h) = image_size(path)?;
+    let mut reader = image::ImageReader::open(path).map_err(|e| IoError::os(path, e))?;
+    reader.limits(image::Limits::default());
+    let img = reader
+        .with_guessed_format()
+        .map_err(|e| IoError::os(path, e))?
+        .decode()
+        .map_err(|e| IoError::format(path, "pixels", e.to_string()))?;
+    if !img.color().has_alpha() {
+        return Err(IoError::format(path, "pixels", "the image has no alpha channel; riggs needs RGBA frames with the object's mask in alpha"));
+    }
+    let rgba = img.to_rgba32f();
+    let pixels = rgba.pixels().map(|p| p.0).collect();
+    Ok(RgbaImage {
+        width: w,
+        height: h,
+        pixels,
+    })
+}
+
+/// Writes an RGBA image with channels in [0, 1] as an 8-bit PNG, atomically.
+pub fn save_image(path: &Path, img: &RgbaImage) -> Result<(), IoError> {
+    let bytes: Vec<u8> = img
+        .pixels
+        .iter()
+        .flat_map(|p| p.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8))
+        .collect();
+    let buf = image::RgbaImage::from_raw(img.width, img.height, bytes)
+        .ok_or_else(|| IoError::format(path, "pixels", "pixel count does not match the size"))?;
+    let mut png = Vec::new();
+    buf.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| IoError::format(path, "encode", e.to_string()))?;
+    super::write_atomic(path, &png)
+}
+
+/// One frame to write: path relative to the dataset folder without extension, time, camera-to-world.
+pub struct FrameOut<'a> {
+    /// e.g. "./train/r_000".
+    pub file_path: &'a str,
+    /// Normalised time in [0, 1].
+    pub time: f32,
+    /// Camera-to-world transform.
+    pub cam_to_world: glam::Mat4,
+}
+
+/// Writes `transforms_{split}.json` in the D-NeRF layout (matrices as JSON rows).
+pub fn write_split(
+    root: &Path,
+    split: &str,
+    camera_angle_x: f32,
+    frames: &[FrameOut],
+) -> Result<(), IoError> {
+    let frames: Vec<Value> = frames
+        .iter()
+        .map(|f| {
+            let rows = f.cam_to_world.transpose().to_cols_array_2d();
+            serde_json::json!({"file_path": f.file_path, "time": f.time, "transform_matrix": rows})
+        })
+        .collect();
+    let json = serde_json::json!({"camera_angle_x": camera_angle_x, "frames": frames});
+    let path = root.join(format!("transforms_{split}.json"));
+    let text = serde_json::to_string_pretty(&json)
+        .map_err(|e| IoError::format(&path, "encode", e.to_string()))?;
+    super::write_atomic(&path, text.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("riggs-dnerf-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(d.join("train")).unwrap();
+        d
+    }
+
+    fn dot(w: u32, h: u32) -> RgbaImage {
+        let mut pixels = vec![[1.0, 1.0, 1.0, 0.0]; (w * h) as usize];
+        pixels[0] = [1.0, 0.0, 0.0, 1.0];
+        RgbaImage {
+            width: w,
+            height: h,
+            pixels,
+        }
+    }
+
+    fn cam(z: f32) -> glam::Mat4 {
+        glam::Mat4::from_translation(glam::Vec3::new(0.0, 0.0, z))
+    }
+
+    #[test]
+    fn round_trip_split_and_image() {
+        let d = tmp("rt");
+        save_image(&d.join("train/r_000.png"), &dot(8, 6)).unwrap();
+        save_image(&d.join("train/r_001.png"), &dot(8, 6)).unwrap();
+        let frames = [
+            FrameOut {
+                file_path: "./train/r_000",
+                time: 0.0,
+                cam_to_world: cam(3.0),
+            },
+            FrameOut {
+                file_path: "./train/r_001",
+                time: 1.0,
+                cam_to_world: cam(4.0),
+            },
+        ];
+        write_split(&d, "train", 0.69, &frames).unwrap();
+        let ds = read(&d).unwrap();
+        assert_eq!((ds.width, ds.height), (8, 6));
+        let f = ds.split("train");
+        assert_eq!(f.len(), 2);
+        assert_eq!(f[1].camera.cam_to_world, cam(4.0));
+        assert!((f[0].camera.fx - 4.0 / (0.345f32).tan()).abs() < 1e-3);
+        let img = load_image(&f[0].image).unwrap();
+        assert_eq!(img.pixels[0], [1.0, 0.0, 0.0, 1.0]);
+        assert_eq!(img.pixels[1][3], 0.0);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn nerfstudio_intrinsics() {
+        let d = tmp("ns");
+        save_image(&d.join("train/a.png"), &dot(4, 4)).unwrap();
+        let json = r#"{"fl_x": 100, "fl_y": 90, "cx": 2.5, "cy": 1.5,
+            "frames": [{"file_path": "train/a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]}]}"#;
+        std::fs::write(d.join("transforms.json"), json).unwrap();
+        let ds = read(&d).unwrap();
+        let c = &ds.split("train")[0].camera;
+        assert_eq!((c.fx, c.fy, c.cx, c.cy), (100.0, 90.0, 2.5, 1.5));
+        assert_eq!(c.position(), glam::Vec3::new(0.0, 0.0, 2.0));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    fn bad(name: &str, frames_json: &str, needle: &str) {
+        let d = tmp(name);
+        save_image(&d.join("train/r_000.png"), &dot(4, 4)).unwrap();
+        save_image(&d.join("train/r_001.png"), &dot(5, 4)).unwrap();
+        std::fs::write(
+            d.join("transforms_train.json"),
+            format!(r#"{{"camera_angle_x": 0.7, "frames": {frames_json}}}"#),
+        )
+        .unwrap();
+        let e = read(&d).unwrap_err().to_string();
+        assert!(e.contains(needle), "{name}: {e}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    const M: &str = "[[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]";
+
+    #[test]
+    fn bad_inputs_name_the_problem() {
+        bad(
+            "escape",
+            &format!(
+                r#"[{{"file_path": "../../etc/passwd", "time": 0, "transform_matrix": {M}}}]"#
+            ),
+            "leaves the dataset",
+        );
+        bad(
+            "missing",
+            &format!(r#"[{{"file_path": "./train/nope", "time": 0, "transform_matrix": {M}}}]"#),
+            "does not exist",
+        );
+        bad(
+            "time",
+            &format!(r#"[{{"file_path": "./train/r_000", "time": 1.5, "transform_matrix": {M}}}]"#),
+            "outside [0, 1]",
+        );
+        bad(
+            "unsorted",
+            &format!(
+                r#"[{{"file_path": "./train/r_000", "time": 0.5, "transform_matrix": {M}}}, {{"file_path": "./train/r_000", "time": 0.2, "transform_matrix": {M}}}]"#
+            ),
+            "sorted",
+        );
+        bad(
+            "singular",
+            r#"[{"file_path": "./train/r_000", "time": 0, "transform_matrix": [[0,0,0,0],[0,0,0,0],[0,0,0,0],[0,0,0,1]]}]"#,
+            "singular",
+        );
+        bad(
+            "mixed",
+            &format!(
+                r#"[{{"file_path": "./train/r_000", "time": 0, "transform_matrix": {M}}}, {{"file_path": "./train/r_001", "time": 1, "transform_matrix": {M}}}]"#
+            ),
+            "differs",
+        );
+        bad(
+            "nonnum",
+            r#"[{"file_path": "./train/r_000", "time": 0, "transform_matrix": [[1,0,0,"x"],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]"#,
+            "not a number",
+        );
+    }
+
+    #[test]
+    fn malformed_json_names_line() {
+        let d = tmp("json");
+        std::fs::write(d.join("transforms_train.json"), "{\n \"frames\": [").unwrap();
+        let e = read(&d).unwrap_err().to_string();
+        assert!(
+            e.contains("transforms_train.json") && e.contains("line 2"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn truncated_png_and_missing_alpha_are_errors() {
+        let d = tmp("png");
+        let p = d.join("train/r_000.png");
+        save_image(&p, &dot(4, 4)).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+        assert!(load_image(&p).is_err());
+        let rgb = image::RgbImage::new(3, 3);
+        let q = d.join("train/rgb.png");
+        rgb.save(&q).unwrap();
+        assert!(load_image(&q).unwrap_err().to_string().contains("alpha"));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+}
