@@ -5,7 +5,11 @@
 //! the `riggs_exporters` crate (GLB, USD). `synth` makes ground truth, `render`
 //! draws Gaussians, `viz` writes pictures.
 
+pub mod asset;
 pub mod io;
 pub mod progress;
+pub mod recon;
+pub mod render;
 pub mod rig;
 pub mod scene;
+pub mod synth;

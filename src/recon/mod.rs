@@ -1,0 +1,11 @@
+//! Stage 1 of RigGS: dynamic 3D Gaussians driven by sparse control nodes whose motion comes
+//! from a small MLP, initialised from a visual hull and pulled onto the curve skeleton by
+//! a 2D projection loss against thinned silhouettes.
+
+pub mod adam;
+pub mod hull;
+pub mod mlp;
+pub mod nodes;
+pub mod project;
+pub mod rng;
+pub mod silhouette;
