@@ -17,6 +17,11 @@
 // Meshes come in (glTF mesh index, primitive index) order. GLTFLoader renormalises skin
 // weights on load (SkinnedMesh.normalizeSkinWeights), as riggs' reader does. The clip plays
 // LoopOnce so t = duration shows the last key instead of wrapping to the first.
+// glTF requires unit rotation keys, but files break it (SimpleSkin's are rounded to 3 digits,
+// norm 0.99985); three.js would slerp and compose them as given, skewing the pose by 1e-4 of
+// the diagonal. So linear/step rotation keys are normalised on load, as riggs and VTK do;
+// "normalised_rotation_keys" in the output counts the keys that were off
+// unit length by more than 1e-6.
 import { readFileSync, writeFileSync } from 'node:fs';
 import { dirname, resolve } from 'node:path';
 import { AnimationMixer, LoopOnce } from 'three';
@@ -169,6 +174,29 @@ function dropTextures(json) {
   if (json.extensionsRequired) json.extensionsRequired = json.extensionsRequired.filter((n) => !isTextureExt(n));
 }
 
+// Makes every linear/step quaternion key of the clip unit length; returns how many changed.
+// Cubic-spline tracks hold tangents too and three's cubic quaternion interpolant normalises
+// its result, so they are left alone.
+function normaliseRotationKeys(clip) {
+  let changed = 0;
+  for (const track of clip.tracks) {
+    if (!track.name.endsWith('.quaternion')) continue;
+    if (track.createInterpolant && track.createInterpolant.isInterpolantFactoryMethodGLTFCubicSpline) continue;
+    const v = track.values;
+    for (let i = 0; i + 4 <= v.length; i += 4) {
+      const n = Math.hypot(v[i], v[i + 1], v[i + 2], v[i + 3]);
+      if (n > 0) {
+        v[i] /= n;
+        v[i + 1] /= n;
+        v[i + 2] /= n;
+        v[i + 3] /= n;
+        if (Math.abs(n - 1) > 1e-6) changed++;
+      }
+    }
+  }
+  return changed;
+}
+
 function pickClip(animations, clip, file) {
   if (animations.length === 0) {
     if (clip !== null) fail(`${file}: has no animations, cannot pick clip ${clip}`);
@@ -203,6 +231,7 @@ async function main() {
   if (skinned.length === 0) fail(`${args.file}: no skinned mesh`);
 
   const clipIndex = pickClip(gltf.animations, args.clip, args.file);
+  const normalised = clipIndex === null ? 0 : normaliseRotationKeys(gltf.animations[clipIndex]);
   let mixer = null;
   let action = null;
   if (clipIndex !== null) {
@@ -262,7 +291,9 @@ async function main() {
     name: gltf.animations[clipIndex].name,
     duration: gltf.animations[clipIndex].duration,
   };
-  writeFileSync(args.out, JSON.stringify({ file: args.file, clip, times: args.times, meshes: out }));
+  writeFileSync(args.out, JSON.stringify({
+    file: args.file, clip, normalised_rotation_keys: normalised, times: args.times, meshes: out,
+  }));
 }
 
 main().catch((e) => fail(`${e && e.stack ? e.stack : e}`));

@@ -64,10 +64,11 @@ def test_frame_times_span_the_clip(sampled):
     t = gt.times
     if asset.name in KNOWN_FRAMES:
         assert len(t) == KNOWN_FRAMES[asset.name]
-    assert len(t) == int(np.floor((last - first) * FPS + 1e-6)) + 1
+    # Key times are float32: RiggedSimple's span is 48.99999 frames, which is 49.
+    assert len(t) == int(np.floor((last - first) * FPS + 1e-3)) + 1
     assert t[0] == pytest.approx(first, abs=1e-6)
     np.testing.assert_allclose(t, first + np.arange(len(t)) / FPS, atol=1e-5)
-    assert t[-1] <= last + 1e-6
+    assert t[-1] <= last + 1e-5
 
 
 def test_skinned_vertices_match_three_js(sampled):
