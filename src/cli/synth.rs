@@ -1,0 +1,108 @@
+use anyhow::Context;
+use riggs::synth::{self, Background, DatasetOptions, ZOO};
+use std::path::PathBuf;
+
+/// Arguments of `riggs synth`.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Writes DIR/transforms_{train,val,test}.json, DIR/{train,val,test}/r_XXX.png (RGBA), \
+DIR/gt/ (ground truth: ground_truth.json + raw little-endian binaries, creature.json) and DIR/preview.png.
+
+Examples:
+  riggs synth --out out/jj
+  riggs synth --creature robotarm --frames 120 --size 400 --out out/arm
+  riggs synth --creature snake --views-per-time 4 --background black --seed 7 --out out/snake
+  riggs synth --creature walker --bvh ../shared/data/bvh/walk.bvh --out out/walker
+  riggs synth --list"
+)]
+pub struct Args {
+    /// Creature to render (see --list).
+    #[arg(long, default_value = "jumpingjack")]
+    pub creature: String,
+    /// Train times: frames of the clip, evenly spaced from its start to its end.
+    #[arg(long, default_value_t = 60)]
+    pub frames: usize,
+    /// Image width and height in pixels.
+    #[arg(long, default_value_t = 200)]
+    pub size: u32,
+    /// Train cameras per time (1 = monocular, as in D-NeRF).
+    #[arg(long, default_value_t = 1)]
+    pub views_per_time: usize,
+    /// Colour where alpha is 0.
+    #[arg(long, value_enum, default_value = "white")]
+    pub background: Bg,
+    /// Seed of the camera path jitter.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Anti-aliasing: samples per pixel along each axis (1 = none).
+    #[arg(long, default_value_t = 3)]
+    pub samples: u32,
+    /// BVH clip driving the walker.
+    #[arg(long, default_value = synth::DEFAULT_BVH)]
+    pub bvh: PathBuf,
+    /// Output dataset folder.
+    #[arg(long, required_unless_present = "list")]
+    pub out: Option<PathBuf>,
+    /// Print the creature zoo and exit.
+    #[arg(long)]
+    pub list: bool,
+}
+
+/// Background colours.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Bg {
+    /// White.
+    White,
+    /// Black.
+    Black,
+}
+
+/// Runs `riggs synth`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    if a.list {
+        for (name, what) in ZOO {
+            println!("{name:<12} {what}");
+        }
+        return Ok(());
+    }
+    let out = a.out.context("--out DIR is required")?;
+    let start = std::time::Instant::now();
+    let creature = synth::build(&a.creature, &a.bvh)?;
+    let opt = DatasetOptions {
+        frames: a.frames,
+        size: a.size,
+        views_per_time: a.views_per_time,
+        background: match a.background {
+            Bg::White => Background::White,
+            Bg::Black => Background::Black,
+        },
+        seed: a.seed,
+        samples: a.samples,
+    };
+    let bar = riggs::progress::bar(synth::dataset::image_count(&opt) as u64, &a.creature);
+    let s = synth::write(&out, &creature, &opt, &|| bar.inc(1)).with_context(|| {
+        format!(
+            "cannot write the {} dataset to {}",
+            a.creature,
+            out.display()
+        )
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "{}: {} vertices, {} triangles, {} joints ({} moving), {:.2} s clip; {} train / {} val / {} test images of {}x{} in {} ({:.1} s)",
+        a.creature,
+        s.vertices,
+        s.faces,
+        s.joints,
+        s.moving_joints,
+        s.duration,
+        s.images[0],
+        s.images[1],
+        s.images[2],
+        a.size,
+        a.size,
+        out.display(),
+        start.elapsed().as_secs_f32()
+    );
+    Ok(())
+}
