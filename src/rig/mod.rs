@@ -1,6 +1,453 @@
 //! Rigging from motion: skeleton candidates, tree construction (FPS, Prim, prune and
 //! merge, Alg. 2 simplification, symmetry), skinning weights and pose fitting.
+//!
+//! `rig_motion` runs the whole chain on any deforming capture: template frame -> medial
+//! candidate nodes (`candidates`, or the caller's nodes) -> RigGS skeleton (`skeleton`) ->
+//! alternating pose / weight fit (`fit`) -> merge of bones without relative motion
+//! (`merge`) -> final fit -> poses for the held-out frames.
 
+pub mod candidates;
+pub mod fit;
+pub mod math;
+pub mod merge;
+pub mod metrics;
 mod model;
+pub mod skeleton;
 
-pub use model::Rig;
+pub use model::{Rig, RIG_JSON};
+
+use crate::scene::{Animation, Gaussians, GroundTruth, Sequence, Skeleton, SparseWeights};
+use fit::{Bones, FitOptions, Pose};
+use glam::DVec3;
+use math::v;
+use std::time::Instant;
+
+/// Why rigging could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    /// The input motion breaks a rule (sizes, NaN, no elements).
+    #[error("input motion: {0}")]
+    Input(String),
+}
+
+/// Options of the whole rigging chain.
+#[derive(Clone, Debug)]
+pub struct RigOptions {
+    /// Weight and pose fit.
+    pub fit: FitOptions,
+    /// Skeleton construction.
+    pub skeleton: skeleton::SkeletonOptions,
+    /// Medial contraction for dense input.
+    pub contract: candidates::ContractOptions,
+    /// A bone whose rotation relative to its parent moves its elements less than this
+    /// fraction of the diagonal in every frame is merged.
+    pub merge_tol: f64,
+    /// Leave every n-th frame out of the fit to measure interpolation error (0: none).
+    pub holdout_every: usize,
+}
+
+impl Default for RigOptions {
+    fn default() -> Self {
+        RigOptions {
+            fit: FitOptions::default(),
+            skeleton: skeleton::SkeletonOptions::default(),
+            contract: candidates::ContractOptions::default(),
+            merge_tol: 2e-3,
+            holdout_every: 5,
+        }
+    }
+}
+
+/// Metrics of one rigging run (distances as % of the rest-frame bounding-box diagonal).
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct Metrics {
+    /// Joints in the rig.
+    pub joints: usize,
+    /// RMSE of the skinned elements over all frames.
+    pub rmse_pct: f64,
+    /// RMSE on the held-out frames with interpolated poses.
+    pub rmse_heldout_pct: Option<f64>,
+    /// RigNet CD-J2J against ground truth.
+    pub cd_j2j_pct: Option<f64>,
+    /// RigNet CD-J2B against ground truth.
+    pub cd_j2b_pct: Option<f64>,
+    /// RigNet CD-B2B against ground truth.
+    pub cd_b2b_pct: Option<f64>,
+    /// Mean distance of the candidate nodes to the ground-truth bones.
+    pub candidates_to_gt_bones_pct: Option<f64>,
+    /// Ground-truth joints that move relative to their parent.
+    pub gt_moving_joints: Option<usize>,
+    /// Total rigging time.
+    pub seconds: f64,
+    /// Time per step.
+    pub step_seconds: Vec<(String, f64)>,
+    /// Elements and frames of the input.
+    pub elements: usize,
+    /// Frames of the input.
+    pub frames: usize,
+    /// The rest (template) frame.
+    pub rest_frame: usize,
+    /// Joints before motion-based merging.
+    pub joints_before_merge: usize,
+    /// Bounding-box diagonal of the rest frame, in scene units.
+    pub diagonal: f64,
+}
+
+/// A rig with its metrics and the candidate nodes (at the rest frame) it was built from.
+pub struct RigResult {
+    /// The rig.
+    pub rig: Rig,
+    /// Its metrics (ground-truth fields empty until `compare_ground_truth`).
+    pub metrics: Metrics,
+    /// Candidate nodes at the rest frame.
+    pub nodes: Vec<[f32; 3]>,
+}
+
+/// Frames kept for fitting when every `every`-th frame (never the last) is held out.
+pub fn train_frames(t: usize, every: usize) -> Vec<usize> {
+    (0..t)
+        .filter(|&f| every < 2 || !(f % every == every - 1 && f + 1 < t))
+        .collect()
+}
+
+/// The frames `idx` of a sequence as a new sequence.
+fn sub_sequence(seq: &Sequence, idx: &[usize]) -> Sequence {
+    Sequence {
+        times: idx.iter().map(|&f| seq.times[f]).collect(),
+        positions: idx.iter().flat_map(|&f| seq.frame(f).to_vec()).collect(),
+        n: seq.n,
+        faces: seq.faces.clone(),
+    }
+}
+
+/// Rigs a deforming capture. `nodes` are optional skeleton candidates over the same frames
+/// (for example reconstruction control nodes); without them, medial nodes are contracted
+/// from the elements. `labels` (one per candidate) enable symmetry enhancement.
+pub fn rig_motion(
+    seq: &Sequence,
+    nodes: Option<&Sequence>,
+    labels: Option<&[u32]>,
+    gaussians: Option<Gaussians>,
+    o: &RigOptions,
+) -> Result<RigResult, RigError> {
+    let start = Instant::now();
+    let mut steps: Vec<(String, f64)> = Vec::new();
+    let mut lap = Instant::now();
+    let mut step = |name: &str, lap: &mut Instant| {
+        steps.push((name.to_string(), lap.elapsed().as_secs_f64()));
+        *lap = Instant::now();
+    };
+    seq.validate().map_err(|e| RigError::Input(e.to_string()))?;
+    if seq.n == 0 || seq.frames() == 0 {
+        return Err(RigError::Input(format!(
+            "nothing to rig: {} elements x {} frames",
+            seq.n,
+            seq.frames()
+        )));
+    }
+    if let Some(nd) = nodes {
+        nd.validate()
+            .map_err(|e| RigError::Input(format!("candidate nodes: {e}")))?;
+        if nd.frames() != seq.frames() || nd.n == 0 {
+            return Err(RigError::Input(format!(
+                "candidate nodes have {} frames x {} nodes, the motion has {} frames",
+                nd.frames(),
+                nd.n,
+                seq.frames()
+            )));
+        }
+        if labels.is_some_and(|l| l.len() != nd.n) {
+            return Err(RigError::Input(
+                "one label per candidate node is needed".into(),
+            ));
+        }
+    }
+    if let Some(g) = &gaussians {
+        if g.len() != seq.n {
+            return Err(RigError::Input(format!(
+                "{} Gaussians for {} elements",
+                g.len(),
+                seq.n
+            )));
+        }
+    }
+    let t_all = seq.frames();
+    let train = train_frames(t_all, o.holdout_every);
+    let train_seq = sub_sequence(seq, &train);
+    let tpl_train = skeleton::template_frame(&train_seq);
+    let rest_frame = train[tpl_train];
+    let rest: Vec<DVec3> = seq.frame(rest_frame).iter().map(|p| v(*p)).collect();
+    let diag = crate::scene::bbox_diagonal(seq.frame(rest_frame)) as f64;
+    let scale = if diag > 0.0 { diag } else { 1.0 };
+    step("template", &mut lap);
+
+    let tracks = match nodes {
+        Some(nd) => skeleton::Tracks::from_sequence(&sub_sequence(nd, &train)),
+        None => candidates::contract(&train_seq, tpl_train, &o.contract),
+    };
+    let node_rest: Vec<[f32; 3]> = (0..tracks.len())
+        .map(|i| tracks.at(i, tpl_train).as_vec3().to_array())
+        .collect();
+    step("candidates", &mut lap);
+    let sk = skeleton::build(&tracks, tpl_train, labels, &o.skeleton);
+    let mut bones = Bones {
+        parents: sk.parents.clone(),
+        joints: (0..sk.joints.len())
+            .map(|j| sk.joints.at(j, tpl_train))
+            .collect(),
+    };
+    if bones.is_empty() {
+        bones = Bones {
+            parents: vec![None],
+            joints: vec![rest.iter().copied().sum::<DVec3>() / rest.len() as f64],
+        };
+    }
+    let joints_before_merge = bones.len();
+    step("skeleton", &mut lap);
+
+    let targets: Vec<&[[f32; 3]]> = train.iter().map(|&f| seq.frame(f)).collect();
+    let (mut w, mut poses) = fit::fit(&bones, &rest, &targets, &o.fit, scale);
+    step("fit", &mut lap);
+    let mut merged = false;
+    while let Some((nb, map, gone)) =
+        merge::merge_once(&bones, &rest, &w, &poses, o.merge_tol * scale)
+    {
+        poses = remap_poses(&bones, &nb, &map, gone, &poses);
+        w = merge::remap_weights(&w, &map);
+        bones = nb;
+        merged = true;
+    }
+    if merged {
+        let (w2, p2) = fit::fit(&bones, &rest, &targets, &o.fit, scale);
+        w = w2;
+        poses = p2;
+    }
+    step("merge+refit", &mut lap);
+
+    // Held-out frames: poses interpolated between the fitted neighbours, then fitted
+    // directly (same weights) for the rig itself.
+    let pb = fit::Problem::new(&bones, &rest, &w);
+    let mut all: Vec<Option<Pose>> = vec![None; t_all];
+    for (p, &f) in poses.iter().zip(&train) {
+        all[f] = Some(p.clone());
+    }
+    let mut held_err = 0.0;
+    let mut held_n = 0usize;
+    for f in 0..t_all {
+        if all[f].is_some() {
+            continue;
+        }
+        let (Some(a), Some(b)) = (
+            (0..f).rev().find(|&g| all[g].is_some()),
+            (f + 1..t_all).find(|&g| all[g].is_some()),
+        ) else {
+            continue;
+        };
+        let (pa, pbp) = (
+            all[a].clone().unwrap_or(Pose::identity(bones.len())),
+            all[b].clone().unwrap_or(Pose::identity(bones.len())),
+        );
+        let ip = fit::interpolate(
+            &pa,
+            &pbp,
+            seq.times[a] as f64,
+            seq.times[b] as f64,
+            seq.times[f] as f64,
+        );
+        let e = fit::rmse(
+            &bones,
+            &rest,
+            &w,
+            &[seq.frame(f)],
+            std::slice::from_ref(&ip),
+        );
+        held_err += e * e;
+        held_n += 1;
+        let fitted = pb.fit_frame(seq.frame(f), &ip, &ip.local, o.fit.smooth, o.fit.sweeps * 2);
+        all[f] = Some(fitted);
+    }
+    let mut full: Vec<Pose> = all
+        .into_iter()
+        .map(|p| p.unwrap_or(Pose::identity(bones.len())))
+        .collect();
+    fit::hemisphere_continuity(&mut full);
+    let every: Vec<&[[f32; 3]]> = (0..t_all).map(|f| seq.frame(f)).collect();
+    let rmse = fit::rmse(&bones, &rest, &w, &every, &full);
+    step("heldout+eval", &mut lap);
+
+    let j = bones.len();
+    let rig = Rig {
+        skeleton: Skeleton {
+            names: (0..j).map(|i| format!("joint_{i}")).collect(),
+            parents: bones.parents.clone(),
+            rest: bones
+                .joints
+                .iter()
+                .map(|p| p.as_vec3().to_array())
+                .collect(),
+        },
+        weights: to_sparse(&w),
+        animation: Animation {
+            times: seq.times.clone(),
+            joints: j,
+            rotations: full
+                .iter()
+                .flat_map(|p| p.local.iter().map(|q| q.as_quat().normalize().to_array()))
+                .collect(),
+            root_translation: full.iter().map(|p| p.tau.as_vec3().to_array()).collect(),
+        },
+        rest_points: seq.frame(rest_frame).to_vec(),
+        faces: seq.faces.clone(),
+        gaussians,
+        rest_frame,
+    };
+    let metrics = Metrics {
+        joints: j,
+        rmse_pct: 100.0 * rmse / scale,
+        rmse_heldout_pct: (held_n > 0).then(|| 100.0 * (held_err / held_n as f64).sqrt() / scale),
+        seconds: start.elapsed().as_secs_f64(),
+        step_seconds: steps,
+        elements: seq.n,
+        frames: t_all,
+        rest_frame,
+        joints_before_merge,
+        diagonal: scale,
+        ..Metrics::default()
+    };
+    Ok(RigResult {
+        rig,
+        metrics,
+        nodes: node_rest,
+    })
+}
+
+/// Carries poses over a merge: world transforms of the kept bones stay, locals are re-derived.
+fn remap_poses(old: &Bones, new: &Bones, map: &[usize], gone: usize, poses: &[Pose]) -> Vec<Pose> {
+    poses
+        .iter()
+        .map(|p| {
+            let g = fit::globals(old, p);
+            let mut ng = vec![math::Rigid::IDENTITY; new.len()];
+            for (k, gk) in g.iter().enumerate() {
+                if k != gone {
+                    ng[map[k]] = *gk;
+                }
+            }
+            let local: Vec<glam::DQuat> = (0..new.len())
+                .map(|j| match new.parents[j] {
+                    Some(pa) => (ng[pa].r.inverse() * ng[j].r).normalize(),
+                    None => ng[j].r,
+                })
+                .collect();
+            let p0 = new.pivot(0);
+            Pose {
+                local,
+                tau: ng[0].t - (p0 - ng[0].r * p0),
+            }
+        })
+        .collect()
+}
+
+/// f64 weights to the scene's sparse form (f32, unused slots at joint 0 weight 0).
+fn to_sparse(w: &fit::Weights) -> SparseWeights {
+    let mut out = SparseWeights {
+        k: w.k,
+        joints: w.bone.clone(),
+        weights: w.w.iter().map(|x| *x as f32).collect(),
+    };
+    for i in 0..w.len() {
+        let row = &mut out.weights[i * w.k..(i + 1) * w.k];
+        let s: f32 = row.iter().sum();
+        if s > 0.0 {
+            row.iter_mut().for_each(|x| *x /= s);
+        } else {
+            row[0] = 1.0;
+        }
+        for s in 0..w.k {
+            if out.weights[i * w.k + s] == 0.0 {
+                out.joints[i * w.k + s] = 0;
+            }
+        }
+    }
+    out
+}
+
+/// The rig's bones, rest points and weights back in f64 for evaluation.
+pub fn rig_bones(rig: &Rig) -> (Bones, Vec<DVec3>, fit::Weights, Vec<Pose>) {
+    let b = Bones {
+        parents: rig.skeleton.parents.clone(),
+        joints: rig.skeleton.rest.iter().map(|p| v(*p)).collect(),
+    };
+    let rest = rig.rest_points.iter().map(|p| v(*p)).collect();
+    let w = fit::Weights {
+        k: rig.weights.k,
+        bone: rig.weights.joints.clone(),
+        w: rig.weights.weights.iter().map(|x| *x as f64).collect(),
+    };
+    let j = rig.animation.joints;
+    let poses = (0..rig.animation.frames())
+        .map(|f| Pose {
+            local: rig.animation.rotations[f * j..(f + 1) * j]
+                .iter()
+                .map(|q| {
+                    glam::DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64)
+                        .normalize()
+                })
+                .collect(),
+            tau: v(rig.animation.root_translation[f]),
+        })
+        .collect();
+    (b, rest, w, poses)
+}
+
+/// RMSE of a rig against a sequence with the same elements and frames, in scene units.
+pub fn rig_rmse(rig: &Rig, seq: &Sequence) -> Result<f64, RigError> {
+    if seq.n != rig.rest_points.len() || seq.frames() != rig.animation.frames() {
+        return Err(RigError::Input(format!(
+            "the rig has {} elements x {} frames, the sequence {} x {}",
+            rig.rest_points.len(),
+            rig.animation.frames(),
+            seq.n,
+            seq.frames()
+        )));
+    }
+    let (b, rest, w, poses) = rig_bones(rig);
+    let every: Vec<&[[f32; 3]]> = (0..seq.frames()).map(|f| seq.frame(f)).collect();
+    Ok(fit::rmse(&b, &rest, &w, &every, &poses))
+}
+
+/// Fills the ground-truth metrics: CD-J2J/J2B/B2B of the rig's rest skeleton against the
+/// ground truth's joints at the rest frame, and the candidates' distance to its bones.
+pub fn compare_ground_truth(
+    rig: &Rig,
+    gt: &GroundTruth,
+    nodes: Option<&[[f32; 3]]>,
+    m: &mut Metrics,
+) -> Result<(), RigError> {
+    let jg = gt.skeleton.len();
+    let f = rig.rest_frame;
+    if jg == 0 || gt.joint_positions.len() < (f + 1) * jg {
+        return Err(RigError::Input(format!(
+            "ground truth has no joint positions for rest frame {f}"
+        )));
+    }
+    let gj: Vec<DVec3> = gt.joint_positions[f * jg..(f + 1) * jg]
+        .iter()
+        .map(|p| v(*p))
+        .collect();
+    let gs = metrics::Shape::new(gj, &gt.skeleton.parents);
+    let rs = metrics::Shape::new(
+        rig.skeleton.rest.iter().map(|p| v(*p)).collect(),
+        &rig.skeleton.parents,
+    );
+    let d = if m.diagonal > 0.0 { m.diagonal } else { 1.0 };
+    m.cd_j2j_pct = Some(100.0 * metrics::cd_j2j(&rs, &gs) / d);
+    m.cd_j2b_pct = Some(100.0 * metrics::cd_j2b(&rs, &gs) / d);
+    m.cd_b2b_pct = Some(100.0 * metrics::cd_b2b(&rs, &gs) / d);
+    if let Some(n) = nodes {
+        let pts: Vec<DVec3> = n.iter().map(|p| v(*p)).collect();
+        m.candidates_to_gt_bones_pct = Some(100.0 * metrics::mean_distance_to_bones(&pts, &gs) / d);
+    }
+    m.gt_moving_joints = Some(gt.moving_joints(1e-4));
+    Ok(())
+}

@@ -1,4 +1,6 @@
+use crate::io::{write_atomic, IoError};
 use crate::scene::{Animation, Gaussians, Skeleton, SparseWeights};
+use std::path::Path;
 
 /// A fitted rig in the RigGS form. Bones are indexed by their child joint j and rotate
 /// about their parent joint p: `A_j = [R_j | J_p - R_j J_p]`, `G_j = G_p A_j`; the root
@@ -18,4 +20,309 @@ pub struct Rig {
     pub faces: Vec<[u32; 3]>,
     /// The rest-pose Gaussians when the elements are Gaussians.
     pub gaussians: Option<Gaussians>,
+    /// The input frame used as the rest pose.
+    pub rest_frame: usize,
+}
+
+/// Name of the rig's JSON header inside a rig folder.
+pub const RIG_JSON: &str = "rig.json";
+
+/// Largest element, joint or frame count a rig file may declare (guards allocations).
+const MAX_COUNT: usize = 1 << 28;
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Header {
+    format: String,
+    version: u32,
+    elements: usize,
+    joints: usize,
+    frames: usize,
+    k: usize,
+    faces: usize,
+    rest_frame: usize,
+    times: Vec<f32>,
+    joint_names: Vec<String>,
+    parents: Vec<i64>,
+    rest_joints: Vec<[f32; 3]>,
+    gaussians: Option<String>,
+    files: Files,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Files {
+    rest_points: String,
+    faces: String,
+    weight_joints: String,
+    weights: String,
+    rotations: String,
+    root_translation: String,
+}
+
+fn f32_bytes(v: impl Iterator<Item = f32>) -> Vec<u8> {
+    v.flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn u32_bytes(v: impl Iterator<Item = u32>) -> Vec<u8> {
+    v.flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn read_exact(dir: &Path, name: &str, count: usize) -> Result<Vec<[u8; 4]>, IoError> {
+    let p = dir.join(name);
+    let meta = std::fs::metadata(&p).map_err(|e| IoError::os(&p, e))?;
+    if meta.len() != (count * 4) as u64 {
+        return Err(IoError::format(
+            &p,
+            "size",
+            format!(
+                "{} bytes, expected {} ({} values)",
+                meta.len(),
+                count * 4,
+                count
+            ),
+        ));
+    }
+    let bytes = std::fs::read(&p).map_err(|e| IoError::os(&p, e))?;
+    Ok(bytes
+        .chunks_exact(4)
+        .map(|c| [c[0], c[1], c[2], c[3]])
+        .collect())
+}
+
+fn read_f32(dir: &Path, name: &str, count: usize) -> Result<Vec<f32>, IoError> {
+    let v: Vec<f32> = read_exact(dir, name, count)?
+        .into_iter()
+        .map(f32::from_le_bytes)
+        .collect();
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(IoError::format(
+            dir.join(name),
+            format!("value {i}"),
+            "NaN or infinite",
+        ));
+    }
+    Ok(v)
+}
+
+fn read_u32(dir: &Path, name: &str, count: usize) -> Result<Vec<u32>, IoError> {
+    Ok(read_exact(dir, name, count)?
+        .into_iter()
+        .map(u32::from_le_bytes)
+        .collect())
+}
+
+fn triples<T: Copy>(v: &[T]) -> Vec<[T; 3]> {
+    v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+impl Rig {
+    /// Writes the rig to `dir`: `rig.json` plus raw little-endian binaries, each atomically.
+    pub fn save(&self, dir: &Path) -> Result<(), IoError> {
+        let files = Files {
+            rest_points: "rest_points.f32".into(),
+            faces: "faces.u32".into(),
+            weight_joints: "weight_joints.u32".into(),
+            weights: "weights.f32".into(),
+            rotations: "rotations.f32".into(),
+            root_translation: "root_translation.f32".into(),
+        };
+        write_atomic(
+            &dir.join(&files.rest_points),
+            &f32_bytes(self.rest_points.iter().flatten().copied()),
+        )?;
+        write_atomic(
+            &dir.join(&files.faces),
+            &u32_bytes(self.faces.iter().flatten().copied()),
+        )?;
+        write_atomic(
+            &dir.join(&files.weight_joints),
+            &u32_bytes(self.weights.joints.iter().copied()),
+        )?;
+        write_atomic(
+            &dir.join(&files.weights),
+            &f32_bytes(self.weights.weights.iter().copied()),
+        )?;
+        write_atomic(
+            &dir.join(&files.rotations),
+            &f32_bytes(self.animation.rotations.iter().flatten().copied()),
+        )?;
+        write_atomic(
+            &dir.join(&files.root_translation),
+            &f32_bytes(self.animation.root_translation.iter().flatten().copied()),
+        )?;
+        let gaussians = match &self.gaussians {
+            Some(g) => {
+                crate::io::gaussian_ply::write(&dir.join("gaussians.ply"), g)?;
+                Some("gaussians.ply".to_string())
+            }
+            None => None,
+        };
+        let h = Header {
+            format: "riggs-rig".into(),
+            version: 1,
+            elements: self.rest_points.len(),
+            joints: self.skeleton.len(),
+            frames: self.animation.frames(),
+            k: self.weights.k,
+            faces: self.faces.len(),
+            rest_frame: self.rest_frame,
+            times: self.animation.times.clone(),
+            joint_names: self.skeleton.names.clone(),
+            parents: self
+                .skeleton
+                .parents
+                .iter()
+                .map(|p| p.map_or(-1, |p| p as i64))
+                .collect(),
+            rest_joints: self.skeleton.rest.clone(),
+            gaussians,
+            files,
+        };
+        let json = serde_json::to_vec_pretty(&h)
+            .map_err(|e| IoError::format(dir.join(RIG_JSON), "json", e.to_string()))?;
+        write_atomic(&dir.join(RIG_JSON), &json)
+    }
+
+    /// Reads and validates a rig folder written by `save`.
+    pub fn load(dir: &Path) -> Result<Rig, IoError> {
+        let jp = dir.join(RIG_JSON);
+        let text = std::fs::read(&jp).map_err(|e| IoError::os(&jp, e))?;
+        let h: Header = serde_json::from_slice(&text)
+            .map_err(|e| IoError::format(&jp, "json", e.to_string()))?;
+        if h.format != "riggs-rig" || h.version != 1 {
+            return Err(IoError::format(
+                &jp,
+                "format",
+                format!(
+                    "expected riggs-rig version 1, found {} version {}",
+                    h.format, h.version
+                ),
+            ));
+        }
+        for (what, n) in [
+            ("elements", h.elements),
+            ("joints", h.joints),
+            ("frames", h.frames),
+            ("faces", h.faces),
+            ("k", h.k),
+        ] {
+            if n > MAX_COUNT {
+                return Err(IoError::format(&jp, what, format!("{n} is absurdly large")));
+            }
+        }
+        if h.k == 0 || h.joints == 0 {
+            return Err(IoError::format(
+                &jp,
+                "k/joints",
+                "a rig needs k >= 1 and at least one joint",
+            ));
+        }
+        if h.times.len() != h.frames
+            || h.parents.len() != h.joints
+            || h.joint_names.len() != h.joints
+            || h.rest_joints.len() != h.joints
+        {
+            return Err(IoError::format(
+                &jp,
+                "times/parents/joint_names/rest_joints",
+                "lengths disagree with frames and joints",
+            ));
+        }
+        if h.frames > 0 && h.rest_frame >= h.frames {
+            return Err(IoError::format(
+                &jp,
+                "rest_frame",
+                format!("{} past {} frames", h.rest_frame, h.frames),
+            ));
+        }
+        let parents: Vec<Option<usize>> = h
+            .parents
+            .iter()
+            .map(|&p| (p >= 0).then_some(p as usize))
+            .collect();
+        let rest_points = triples(&read_f32(dir, &h.files.rest_points, h.elements * 3)?);
+        let faces: Vec<[u32; 3]> = triples(&read_u32(dir, &h.files.faces, h.faces * 3)?);
+        let joints = read_u32(dir, &h.files.weight_joints, h.elements * h.k)?;
+        let weights = read_f32(dir, &h.files.weights, h.elements * h.k)?;
+        let rot = read_f32(dir, &h.files.rotations, h.frames * h.joints * 4)?;
+        let tr = read_f32(dir, &h.files.root_translation, h.frames * 3)?;
+        let gaussians = match &h.gaussians {
+            Some(name) => Some(crate::io::gaussian_ply::read(&dir.join(name))?),
+            None => None,
+        };
+        let rig = Rig {
+            skeleton: Skeleton {
+                names: h.joint_names,
+                parents,
+                rest: h.rest_joints,
+            },
+            weights: SparseWeights {
+                k: h.k,
+                joints,
+                weights,
+            },
+            animation: Animation {
+                times: h.times,
+                joints: h.joints,
+                rotations: rot
+                    .chunks_exact(4)
+                    .map(|c| [c[0], c[1], c[2], c[3]])
+                    .collect(),
+                root_translation: triples(&tr),
+            },
+            rest_points,
+            faces,
+            gaussians,
+            rest_frame: h.rest_frame,
+        };
+        rig.validate()
+            .map_err(|e| IoError::format(&jp, "contents", e))?;
+        Ok(rig)
+    }
+
+    /// Checks that the parts agree: sizes, parent order, weights, quaternions, faces, Gaussians.
+    pub fn validate(&self) -> Result<(), String> {
+        let j = self.skeleton.len();
+        self.skeleton
+            .validate()
+            .map_err(|e| format!("skeleton: {e}"))?;
+        if j == 0 || self.skeleton.parents[0].is_some() {
+            return Err("joint 0 must be the root".into());
+        }
+        if self.skeleton.parents.iter().skip(1).any(|p| p.is_none()) {
+            return Err("only joint 0 may be a root".into());
+        }
+        self.weights
+            .validate(j)
+            .map_err(|e| format!("weights: {e}"))?;
+        if self.weights.len() != self.rest_points.len() {
+            return Err(format!(
+                "{} weight rows for {} elements",
+                self.weights.len(),
+                self.rest_points.len()
+            ));
+        }
+        if self.animation.joints != j {
+            return Err(format!(
+                "animation has {} joints, skeleton {j}",
+                self.animation.joints
+            ));
+        }
+        self.animation
+            .validate()
+            .map_err(|e| format!("animation: {e}"))?;
+        let n = self.rest_points.len();
+        if let Some(f) = self
+            .faces
+            .iter()
+            .position(|f| f.iter().any(|&x| x as usize >= n))
+        {
+            return Err(format!("face {f} refers to an element past {n}"));
+        }
+        if let Some(g) = &self.gaussians {
+            if g.len() != n {
+                return Err(format!("{} Gaussians for {n} elements", g.len()));
+            }
+        }
+        Ok(())
+    }
 }

@@ -1,0 +1,129 @@
+//! Skeleton candidates for dense surface input: nodes near the medial axis, each with a
+//! trajectory over the frames.
+//!
+//! Method (local-centroid contraction): seeds are a farthest-point sample of the template
+//! frame; each seed is moved `iters` times to the centroid of its `K` nearest surface points
+//! (K = max(12, N / 40) by default). For a tube, the centroid of a neighbourhood that spans
+//! the cross-section lies on the axis, so seeds slide inward and settle near the medial
+//! axis. A node's trajectory is the mean trajectory of its final neighbourhood (at most 48
+//! members, evenly spread), shifted so it passes through the node at the template frame: the
+//! contraction is a fixed convex combination of elements, so it carries over to every frame.
+//! RigGS instead pulls its reconstruction nodes onto 2D silhouette skeletons; that signal
+//! needs rendered views, this one needs only the points.
+
+use super::math::v;
+use super::skeleton::Tracks;
+use crate::scene::Sequence;
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Farthest-point sample of `pts` down to `m` indices, starting from the point nearest the centroid.
+pub fn farthest_point_sample(pts: &[DVec3], m: usize) -> Vec<usize> {
+    let n = pts.len();
+    if n == 0 || m == 0 {
+        return Vec::new();
+    }
+    if m >= n {
+        return (0..n).collect();
+    }
+    let c = pts.iter().copied().sum::<DVec3>() / n as f64;
+    let first = (0..n)
+        .min_by(|&a, &b| {
+            (pts[a] - c)
+                .length_squared()
+                .total_cmp(&(pts[b] - c).length_squared())
+        })
+        .unwrap_or(0);
+    let mut d: Vec<f64> = pts
+        .iter()
+        .map(|p| (*p - pts[first]).length_squared())
+        .collect();
+    let mut out = vec![first];
+    while out.len() < m {
+        let (next, dist) = d
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, x)| (i, *x))
+            .unwrap_or((0, 0.0));
+        if dist <= 0.0 {
+            break; // the rest are duplicates of chosen points
+        }
+        out.push(next);
+        let pn = pts[next];
+        d.par_iter_mut()
+            .zip(pts.par_iter())
+            .for_each(|(di, p)| *di = di.min((*p - pn).length_squared()));
+    }
+    out
+}
+
+/// Indices of the `k` points of `pts` nearest to `q` (brute force; callers query few seeds).
+fn knn(pts: &[DVec3], q: DVec3, k: usize) -> Vec<usize> {
+    let mut d: Vec<(f64, usize)> = pts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| ((*p - q).length_squared(), i))
+        .collect();
+    let k = k.min(d.len());
+    if k == 0 {
+        return Vec::new();
+    }
+    d.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+    d.truncate(k);
+    d.into_iter().map(|(_, i)| i).collect()
+}
+
+/// Options for the contraction.
+#[derive(Clone, Debug)]
+pub struct ContractOptions {
+    /// Number of seeds (farthest-point sample of the template frame).
+    pub seeds: usize,
+    /// Neighbourhood size; 0 picks max(12, N / 40).
+    pub k: usize,
+    /// Centroid iterations.
+    pub iters: usize,
+}
+
+impl Default for ContractOptions {
+    fn default() -> Self {
+        ContractOptions {
+            seeds: 600,
+            k: 0,
+            iters: 4,
+        }
+    }
+}
+
+/// Medial nodes with trajectories over all frames of `seq`, contracted in frame `template`.
+pub fn contract(seq: &Sequence, template: usize, o: &ContractOptions) -> Tracks {
+    let n = seq.n;
+    let t = seq.frames();
+    let rest: Vec<DVec3> = seq.frame(template).iter().map(|p| v(*p)).collect();
+    let seeds = farthest_point_sample(&rest, o.seeds.min(n));
+    let k = if o.k == 0 { (n / 40).max(12) } else { o.k }.min(n);
+    let per: Vec<Vec<DVec3>> = seeds
+        .par_iter()
+        .map(|&s| {
+            let mut x = rest[s];
+            let mut nb = vec![s];
+            for _ in 0..o.iters.max(1) {
+                nb = knn(&rest, x, k);
+                x = nb.iter().map(|&i| rest[i]).sum::<DVec3>() / nb.len().max(1) as f64;
+            }
+            let step = nb.len().div_ceil(48).max(1);
+            let members: Vec<usize> = nb.iter().copied().step_by(step).collect();
+            let m = members.len().max(1) as f64;
+            let mean_at = |f: usize| {
+                members
+                    .iter()
+                    .map(|&i| v(seq.positions[f * n + i]))
+                    .sum::<DVec3>()
+                    / m
+            };
+            let shift = x - mean_at(template);
+            (0..t).map(|f| mean_at(f) + shift).collect()
+        })
+        .collect();
+    Tracks::from_nested(per, t)
+}

@@ -1,0 +1,629 @@
+//! Skinning weights and poses fitted to the motion by pointwise supervision.
+//!
+//! Solver: alternating closed-form blocks in f64, in the spirit of SSDR (Le & Deng 2012)
+//! but on the RigGS hierarchy. Per frame, bones are visited parents first; bone j's world
+//! rotation is the weighted Procrustes solution of its residual (the target minus every
+//! other bone's contribution) with its pivot pinned at the parent's transformed joint, so
+//! the hierarchy holds exactly after every sweep; the root also gets the free translation
+//! tau. Frames are independent given the weights (rayon over frames). Weights are then
+//! solved per element (rayon over elements) as a least-squares problem over its nearest
+//! bones with w >= 0 and sum w = 1, a small ridge toward the RBF prior, and top-k sparsity.
+//! Each block is a global minimiser of its sub-problem, so the objective never increases;
+//! no step sizes to tune, no gradients.
+//!
+//! Weights keep the RigGS form `w_ij ∝ exp(-d_ij^2 / (2 r_j^2)) eta_ij` (d_ij: distance to
+//! bone segment (J_p, J_j)): the RBF gives the initial weights and the candidate bones,
+//! the fitted weights are the RBF times per-element factors eta_ij = w_ij / rbf_ij.
+//!
+//! Temporal smoothness: each rotation is pulled (weakly) toward the mean of its
+//! neighbouring frames' rotations from the previous iteration, which also fixes the
+//! rotation about the line for collinear supports; quaternions are kept in one hemisphere
+//! frame to frame.
+
+use super::math::{
+    fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp, v, Rigid,
+};
+use glam::{DMat3, DQuat, DVec3};
+use rayon::prelude::*;
+
+/// A rest skeleton: joint positions and parents (parents before children, joint 0 the root).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bones {
+    /// Parent of each joint.
+    pub parents: Vec<Option<usize>>,
+    /// Rest joint positions.
+    pub joints: Vec<DVec3>,
+}
+
+impl Bones {
+    /// Number of bones (= joints).
+    pub fn len(&self) -> usize {
+        self.parents.len()
+    }
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.parents.is_empty()
+    }
+    /// The point bone j rotates about: its parent joint, or the root joint itself.
+    pub fn pivot(&self, j: usize) -> DVec3 {
+        self.joints[self.parents[j].unwrap_or(j)]
+    }
+    /// The segment of bone j (a point for the root).
+    pub fn segment(&self, j: usize) -> (DVec3, DVec3) {
+        (self.pivot(j), self.joints[j])
+    }
+}
+
+/// One frame's pose: local rotation per bone about its pivot, and the root translation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pose {
+    /// Local rotations.
+    pub local: Vec<DQuat>,
+    /// Root translation tau.
+    pub tau: DVec3,
+}
+
+impl Pose {
+    /// The rest pose.
+    pub fn identity(j: usize) -> Pose {
+        Pose {
+            local: vec![DQuat::IDENTITY; j],
+            tau: DVec3::ZERO,
+        }
+    }
+}
+
+/// World transforms G_j (tau included) by the RigGS forward kinematics.
+pub fn globals(b: &Bones, p: &Pose) -> Vec<Rigid> {
+    let mut g: Vec<Rigid> = Vec::with_capacity(b.len());
+    for j in 0..b.len() {
+        let a = Rigid::about(p.local[j], b.pivot(j));
+        g.push(match b.parents[j] {
+            Some(pa) => g[pa].mul(&a),
+            None => Rigid {
+                r: a.r,
+                t: a.t + p.tau,
+            },
+        });
+    }
+    g
+}
+
+/// Local pose from world transforms that satisfy the hierarchy.
+fn pose_from_globals(b: &Bones, g: &[Rigid]) -> Pose {
+    let local: Vec<DQuat> = (0..b.len())
+        .map(|j| match b.parents[j] {
+            Some(p) => (g[p].r.inverse() * g[j].r).normalize(),
+            None => g[j].r,
+        })
+        .collect();
+    let p0 = b.pivot(0);
+    let tau = if b.is_empty() {
+        DVec3::ZERO
+    } else {
+        g[0].t - (p0 - g[0].r * p0)
+    };
+    Pose { local, tau }
+}
+
+/// Sparse weights in f64: `k` (bone, weight) slots per element, zero-weight slots unused.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Weights {
+    /// Slots per element.
+    pub k: usize,
+    /// Bone of each slot.
+    pub bone: Vec<u32>,
+    /// Weight of each slot.
+    pub w: Vec<f64>,
+}
+
+impl Weights {
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        self.w.len() / self.k.max(1)
+    }
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.w.is_empty()
+    }
+    /// Skinned position of element `i` under world transforms `g`.
+    pub fn skin(&self, i: usize, u: DVec3, g: &[Rigid]) -> DVec3 {
+        let mut x = DVec3::ZERO;
+        for s in 0..self.k {
+            let w = self.w[i * self.k + s];
+            if w > 0.0 {
+                x += g[self.bone[i * self.k + s] as usize].apply(u) * w;
+            }
+        }
+        x
+    }
+    /// Elements influenced by each bone, with their weights.
+    fn lists(&self, bones: usize) -> Vec<Vec<(u32, f64)>> {
+        let mut l = vec![Vec::new(); bones];
+        for i in 0..self.len() {
+            for s in 0..self.k {
+                let w = self.w[i * self.k + s];
+                if w > 0.0 {
+                    l[self.bone[i * self.k + s] as usize].push((i as u32, w));
+                }
+            }
+        }
+        l
+    }
+    /// The bone with the largest weight of element i.
+    pub fn dominant(&self, i: usize) -> usize {
+        (0..self.k)
+            .max_by(|&a, &b| self.w[i * self.k + a].total_cmp(&self.w[i * self.k + b]))
+            .map(|s| self.bone[i * self.k + s] as usize)
+            .unwrap_or(0)
+    }
+}
+
+/// Options of the pose and weight fit.
+#[derive(Clone, Debug)]
+pub struct FitOptions {
+    /// Influences per element.
+    pub k: usize,
+    /// Outer iterations (poses then weights).
+    pub iters: usize,
+    /// Bone sweeps per frame per pose solve.
+    pub sweeps: usize,
+    /// Strength of the temporal-smoothness prior on rotations (relative to the data term).
+    pub smooth: f64,
+    /// Ridge of the weight solve toward the RBF prior, as a distance in units of the
+    /// scene diagonal (a weight change of 1 costs as much as this error in every frame).
+    pub ridge: f64,
+    /// Candidate bones per element beyond k.
+    pub extra_candidates: usize,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            k: 4,
+            iters: 6,
+            sweeps: 2,
+            smooth: 1e-4,
+            ridge: 1e-4,
+            extra_candidates: 3,
+        }
+    }
+}
+
+/// Per-element candidate bones (nearest by segment distance) and their RBF values.
+pub struct Candidates {
+    /// Candidates per element.
+    pub c: usize,
+    /// Bone indices, `c` per element.
+    pub bone: Vec<u32>,
+    /// Normalised RBF weights over those bones.
+    pub rbf: Vec<f64>,
+}
+
+/// RBF radii per bone: half the bone length, at least a quarter of the mean bone length.
+fn radii(b: &Bones) -> Vec<f64> {
+    let lens: Vec<f64> = (0..b.len())
+        .map(|j| {
+            let (a, c) = b.segment(j);
+            (c - a).length()
+        })
+        .collect();
+    let nonzero: Vec<f64> = lens.iter().copied().filter(|l| *l > 0.0).collect();
+    let mean = if nonzero.is_empty() {
+        1.0
+    } else {
+        nonzero.iter().sum::<f64>() / nonzero.len() as f64
+    };
+    lens.iter().map(|l| 0.5 * l.max(0.5 * mean)).collect()
+}
+
+/// The candidate bones of every element and their RBF weights (computed in log space so
+/// far elements never underflow to all-zero rows).
+pub fn candidates(b: &Bones, rest: &[DVec3], c: usize) -> Candidates {
+    let c = c.min(b.len()).max(1);
+    let r = radii(b);
+    let rows: Vec<(Vec<u32>, Vec<f64>)> = rest
+        .par_iter()
+        .map(|&u| {
+            let mut d: Vec<(f64, usize)> = (0..b.len())
+                .map(|j| {
+                    let (a, e) = b.segment(j);
+                    let dj = segment_distance(u, a, e);
+                    (-(dj * dj) / (2.0 * r[j] * r[j]), j)
+                })
+                .collect();
+            d.sort_by(|x, y| y.0.total_cmp(&x.0));
+            d.truncate(c);
+            let top = d[0].0;
+            let e: Vec<f64> = d.iter().map(|(l, _)| (l - top).exp()).collect();
+            let s: f64 = e.iter().sum();
+            (
+                d.iter().map(|(_, j)| *j as u32).collect(),
+                e.iter().map(|x| x / s).collect(),
+            )
+        })
+        .collect();
+    let mut out = Candidates {
+        c,
+        bone: Vec::with_capacity(rest.len() * c),
+        rbf: Vec::with_capacity(rest.len() * c),
+    };
+    for (bj, w) in rows {
+        out.bone.extend(bj);
+        out.rbf.extend(w);
+    }
+    out
+}
+
+/// Top-k of the RBF weights, renormalised: the initial weights.
+pub fn rbf_weights(cand: &Candidates, k: usize) -> Weights {
+    let n = cand.bone.len() / cand.c;
+    let mut w = Weights {
+        k,
+        bone: vec![0; n * k],
+        w: vec![0.0; n * k],
+    };
+    for i in 0..n {
+        let kk = k.min(cand.c);
+        let s: f64 = cand.rbf[i * cand.c..i * cand.c + kk].iter().sum();
+        for slot in 0..kk {
+            w.bone[i * k + slot] = cand.bone[i * cand.c + slot];
+            w.w[i * k + slot] = cand.rbf[i * cand.c + slot] / s;
+        }
+    }
+    w
+}
+
+/// Descendants' elements (by dominant bone) per bone: the support used for a bone that
+/// has no weight of its own, so its transform still follows what hangs below it.
+fn subtree_elements(b: &Bones, w: &Weights) -> Vec<Vec<u32>> {
+    let mut own = vec![Vec::new(); b.len()];
+    for i in 0..w.len() {
+        own[w.dominant(i)].push(i as u32);
+    }
+    let mut sub = own.clone();
+    for j in (0..b.len()).rev() {
+        if let Some(p) = b.parents[j] {
+            let add = sub[j].clone();
+            sub[p].extend(add);
+        }
+    }
+    sub
+}
+
+/// Everything a per-frame solve needs that does not change across frames.
+pub struct Problem<'a> {
+    /// The skeleton.
+    pub bones: &'a Bones,
+    /// Rest positions of the elements.
+    pub rest: &'a [DVec3],
+    /// Current weights.
+    pub weights: &'a Weights,
+    lists: Vec<Vec<(u32, f64)>>,
+    subtree: Vec<Vec<u32>>,
+}
+
+impl<'a> Problem<'a> {
+    /// Prepares the per-bone element lists.
+    pub fn new(bones: &'a Bones, rest: &'a [DVec3], weights: &'a Weights) -> Self {
+        Problem {
+            bones,
+            rest,
+            weights,
+            lists: weights.lists(bones.len()),
+            subtree: subtree_elements(bones, weights),
+        }
+    }
+
+    /// Fits one frame's pose to `target` starting from `init`, with rotations pulled toward
+    /// `prior_local` by `smooth`.
+    pub fn fit_frame(
+        &self,
+        target: &[[f32; 3]],
+        init: &Pose,
+        prior_local: &[DQuat],
+        smooth: f64,
+        sweeps: usize,
+    ) -> Pose {
+        let b = self.bones;
+        let mut g = globals(b, init);
+        let mut pred: Vec<DVec3> = (0..self.rest.len())
+            .map(|i| self.weights.skin(i, self.rest[i], &g))
+            .collect();
+        let prior = smooth.max(1e-9);
+        let mut src = Vec::new();
+        let mut dst = Vec::new();
+        let mut wts = Vec::new();
+        for _ in 0..sweeps.max(1) {
+            for j in 0..b.len() {
+                let old = g[j];
+                let pivot = b.pivot(j);
+                let list = &self.lists[j];
+                let sw2: f64 = list.iter().map(|(_, w)| w * w).sum();
+                src.clear();
+                dst.clear();
+                wts.clear();
+                if sw2 > 1e-8 {
+                    for &(i, w) in list {
+                        let i = i as usize;
+                        let u = self.rest[i];
+                        let r = v(target[i]) - pred[i] + old.apply(u) * w;
+                        src.push(u);
+                        dst.push(r / w);
+                        wts.push(w * w);
+                    }
+                } else {
+                    // No weight of its own: follow the elements below it rigidly.
+                    for &i in &self.subtree[j] {
+                        src.push(self.rest[i as usize]);
+                        dst.push(v(target[i as usize]));
+                        wts.push(1.0);
+                    }
+                }
+                let new = match b.parents[j] {
+                    None => {
+                        if src.is_empty() {
+                            old
+                        } else {
+                            fit_rigid(&src, &dst, &wts, prior_local[j], prior)
+                        }
+                    }
+                    Some(p) => {
+                        let c = g[p].apply(pivot);
+                        let q0 = (g[p].r * prior_local[j]).normalize();
+                        let mut h = DMat3::ZERO;
+                        let mut spread = 0.0;
+                        for ((a, bb), w) in src.iter().zip(&dst).zip(&wts) {
+                            let a = *a - pivot;
+                            h += outer(a * *w, *bb - c);
+                            spread += w * a.length_squared();
+                        }
+                        let r = rotation_from_covariance(h, q0, prior * spread.max(1e-300));
+                        Rigid {
+                            r,
+                            t: c - r * pivot,
+                        }
+                    }
+                };
+                if sw2 > 1e-8 {
+                    for &(i, w) in list {
+                        let i = i as usize;
+                        let u = self.rest[i];
+                        pred[i] += (new.apply(u) - old.apply(u)) * w;
+                    }
+                }
+                g[j] = new;
+            }
+        }
+        pose_from_globals(b, &g)
+    }
+}
+
+/// Rotation priors per frame: the normalised mean of the neighbouring frames' rotations
+/// (hemisphere-aligned), or the frame's own rotation at the ends of a one-frame clip.
+fn smoothing_priors(poses: &[Pose]) -> Vec<Vec<DQuat>> {
+    let t = poses.len();
+    (0..t)
+        .map(|f| {
+            let j = poses[f].local.len();
+            (0..j)
+                .map(|b| {
+                    let own = poses[f].local[b];
+                    let mut acc = glam::DVec4::ZERO;
+                    for g in [f.wrapping_sub(1), f + 1] {
+                        if g < t {
+                            let q = poses[g].local[b];
+                            let q = if q.dot(own) < 0.0 { -q } else { q };
+                            acc += glam::DVec4::new(q.x, q.y, q.z, q.w);
+                        }
+                    }
+                    if acc.length_squared() < 1e-20 {
+                        own
+                    } else {
+                        let a = acc.normalize();
+                        DQuat::from_xyzw(a.x, a.y, a.z, a.w)
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Keeps consecutive quaternions of each bone in the same hemisphere.
+pub fn hemisphere_continuity(poses: &mut [Pose]) {
+    for f in 1..poses.len() {
+        let (a, b) = poses.split_at_mut(f);
+        let prev = &a[f - 1];
+        for (q, p) in b[0].local.iter_mut().zip(&prev.local) {
+            if q.dot(*p) < 0.0 {
+                *q = -*q;
+            }
+        }
+    }
+}
+
+/// Fits poses for every frame in `targets` with fixed weights (parallel over frames).
+pub fn fit_poses(
+    pb: &Problem,
+    targets: &[&[[f32; 3]]],
+    init: &[Pose],
+    o: &FitOptions,
+) -> Vec<Pose> {
+    let priors = smoothing_priors(init);
+    let mut poses: Vec<Pose> = targets
+        .par_iter()
+        .zip(init.par_iter())
+        .zip(priors.par_iter())
+        .map(|((tgt, p0), pr)| pb.fit_frame(tgt, p0, pr, o.smooth, o.sweeps))
+        .collect();
+    hemisphere_continuity(&mut poses);
+    poses
+}
+
+/// Solves the weights of every element over its candidate bones given the poses.
+pub fn fit_weights(
+    b: &Bones,
+    rest: &[DVec3],
+    cand: &Candidates,
+    targets: &[&[[f32; 3]]],
+    poses: &[Pose],
+    o: &FitOptions,
+    diag: f64,
+) -> Weights {
+    let gs: Vec<Vec<Rigid>> = poses.iter().map(|p| globals(b, p)).collect();
+    let c = cand.c;
+    let k = o.k.max(1);
+    let lam = (o.ridge * diag).powi(2) * targets.len().max(1) as f64;
+    let rows: Vec<(Vec<u32>, Vec<f64>)> = (0..rest.len())
+        .into_par_iter()
+        .map(|i| {
+            let bones = &cand.bone[i * c..(i + 1) * c];
+            let prior = &cand.rbf[i * c..(i + 1) * c];
+            let mut q = vec![0.0; c * c];
+            let mut cols = vec![DVec3::ZERO; c];
+            for (f, tgt) in targets.iter().enumerate() {
+                let vt = v(tgt[i]);
+                for (col, &bj) in cols.iter_mut().zip(bones) {
+                    *col = gs[f][bj as usize].apply(rest[i]) - vt;
+                }
+                for a in 0..c {
+                    for bb in a..c {
+                        q[a * c + bb] += cols[a].dot(cols[bb]);
+                    }
+                }
+            }
+            for a in 0..c {
+                for bb in 0..a {
+                    q[a * c + bb] = q[bb * c + a];
+                }
+            }
+            let solve = |idx: &[usize]| {
+                let m = idx.len();
+                let mut qq = vec![0.0; m * m];
+                let mut rhs = vec![0.0; m];
+                for (x, &a) in idx.iter().enumerate() {
+                    for (y, &bb) in idx.iter().enumerate() {
+                        qq[x * m + y] = q[a * c + bb];
+                    }
+                    qq[x * m + x] += lam;
+                    rhs[x] = lam * prior[a];
+                }
+                simplex_qp(&qq, &rhs, m)
+            };
+            let all: Vec<usize> = (0..c).collect();
+            let w = solve(&all);
+            let mut order: Vec<usize> = (0..c).filter(|&a| w[a] > 0.0).collect();
+            order.sort_by(|&a, &bb| w[bb].total_cmp(&w[a]));
+            let (idx, ws) = if order.len() > k {
+                order.truncate(k);
+                let ws = solve(&order);
+                (order, ws)
+            } else {
+                let ws = order.iter().map(|&a| w[a]).collect();
+                (order, ws)
+            };
+            let mut bo = vec![0u32; k];
+            let mut wo = vec![0.0; k];
+            for (s, (&a, &wa)) in idx.iter().zip(&ws).enumerate() {
+                bo[s] = bones[a];
+                wo[s] = wa;
+            }
+            (bo, wo)
+        })
+        .collect();
+    let mut out = Weights {
+        k,
+        bone: Vec::with_capacity(rest.len() * k),
+        w: Vec::with_capacity(rest.len() * k),
+    };
+    for (bo, wo) in rows {
+        out.bone.extend(bo);
+        out.w.extend(wo);
+    }
+    out
+}
+
+/// The full alternating fit from RBF weights and rest poses.
+pub fn fit(
+    b: &Bones,
+    rest: &[DVec3],
+    targets: &[&[[f32; 3]]],
+    o: &FitOptions,
+    diag: f64,
+) -> (Weights, Vec<Pose>) {
+    let cand = candidates(b, rest, o.k + o.extra_candidates);
+    let mut w = rbf_weights(&cand, o.k);
+    let mut poses = vec![Pose::identity(b.len()); targets.len()];
+    for _ in 0..o.iters.max(1) {
+        let pb = Problem::new(b, rest, &w);
+        poses = fit_poses(&pb, targets, &poses, o);
+        w = fit_weights(b, rest, &cand, targets, &poses, o, diag);
+    }
+    let pb = Problem::new(b, rest, &w);
+    poses = fit_poses(&pb, targets, &poses, o);
+    (w, poses)
+}
+
+/// Root-mean-square distance between skinned elements and targets over the frames.
+pub fn rmse(
+    b: &Bones,
+    rest: &[DVec3],
+    w: &Weights,
+    targets: &[&[[f32; 3]]],
+    poses: &[Pose],
+) -> f64 {
+    let n = rest.len();
+    if n == 0 || targets.is_empty() {
+        return 0.0;
+    }
+    let sum: f64 = targets
+        .par_iter()
+        .zip(poses.par_iter())
+        .map(|(tgt, p)| {
+            let g = globals(b, p);
+            (0..n)
+                .map(|i| (w.skin(i, rest[i], &g) - v(tgt[i])).length_squared())
+                .sum::<f64>()
+        })
+        .sum();
+    (sum / (n * targets.len()) as f64).sqrt()
+}
+
+/// Per-element squared error summed over frames (for per-bone diagnostics).
+pub fn element_errors(
+    b: &Bones,
+    rest: &[DVec3],
+    w: &Weights,
+    targets: &[&[[f32; 3]]],
+    poses: &[Pose],
+) -> Vec<f64> {
+    let gs: Vec<Vec<Rigid>> = poses.iter().map(|p| globals(b, p)).collect();
+    (0..rest.len())
+        .into_par_iter()
+        .map(|i| {
+            targets
+                .iter()
+                .zip(&gs)
+                .map(|(t, g)| (w.skin(i, rest[i], g) - v(t[i])).length_squared())
+                .sum()
+        })
+        .collect()
+}
+
+/// Interpolates a pose at time `t` between two fitted poses at `t0 < t1` (slerp, lerp).
+pub fn interpolate(a: &Pose, b: &Pose, t0: f64, t1: f64, t: f64) -> Pose {
+    let s = if t1 > t0 {
+        ((t - t0) / (t1 - t0)).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    Pose {
+        local: a
+            .local
+            .iter()
+            .zip(&b.local)
+            .map(|(x, y)| x.slerp(*y, s).normalize())
+            .collect(),
+        tau: a.tau.lerp(b.tau, s),
+    }
+}

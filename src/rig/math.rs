@@ -1,0 +1,374 @@
+//! Small f64 kernels the solvers share: rigid transforms, the weighted absolute-orientation
+//! (Procrustes) fit in Horn's quaternion form, a 4x4 Jacobi eigen-solver, point-to-segment
+//! distance and a tiny constrained least-squares for the weights.
+//!
+//! Horn's form is used instead of an SVD because it always returns a proper rotation
+//! (reflections in the data cannot produce det = -1), and because a prior rotation enters as
+//! `c q0 q0^T` added to the 4x4 matrix: when the points are collinear, coplanar, duplicated or
+//! absent, the degenerate directions fall back to the prior instead of becoming arbitrary.
+
+use glam::{DMat3, DQuat, DVec3};
+
+/// A rigid transform x -> r x + t.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rigid {
+    /// Rotation.
+    pub r: DQuat,
+    /// Translation.
+    pub t: DVec3,
+}
+
+impl Rigid {
+    /// The identity transform.
+    pub const IDENTITY: Rigid = Rigid {
+        r: DQuat::IDENTITY,
+        t: DVec3::ZERO,
+    };
+    /// Applies the transform to a point.
+    pub fn apply(&self, x: DVec3) -> DVec3 {
+        self.r * x + self.t
+    }
+    /// Composition `self ∘ o` (apply o first).
+    pub fn mul(&self, o: &Rigid) -> Rigid {
+        Rigid {
+            r: (self.r * o.r).normalize(),
+            t: self.r * o.t + self.t,
+        }
+    }
+    /// Rotation by `r` about the point `c`.
+    pub fn about(r: DQuat, c: DVec3) -> Rigid {
+        Rigid { r, t: c - r * c }
+    }
+}
+
+/// f32 triple to f64 vector.
+pub fn v(p: [f32; 3]) -> DVec3 {
+    DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+/// Eigen-decomposition of a symmetric 4x4 matrix by cyclic Jacobi rotations: returns the
+/// eigenvector of the largest eigenvalue (unit length).
+pub fn top_eigenvector4(m: [[f64; 4]; 4]) -> [f64; 4] {
+    let mut a = m;
+    let mut vecs = [[0.0f64; 4]; 4];
+    for (i, row) in vecs.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for _sweep in 0..30 {
+        let off: f64 = (0..4)
+            .flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| a[i][j] * a[i][j])
+            .sum();
+        let scale: f64 = (0..4).map(|i| a[i][i] * a[i][i]).sum::<f64>() + off;
+        if off <= 1e-30 * scale.max(1e-300) {
+            break;
+        }
+        for p in 0..3 {
+            for q in p + 1..4 {
+                if a[p][q].abs() < 1e-300 {
+                    continue;
+                }
+                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..4 {
+                    let akp = a[k][p];
+                    let akq = a[k][q];
+                    a[k][p] = c * akp - s * akq;
+                    a[k][q] = s * akp + c * akq;
+                }
+                for k in 0..4 {
+                    let apk = a[p][k];
+                    let aqk = a[q][k];
+                    a[p][k] = c * apk - s * aqk;
+                    a[q][k] = s * apk + c * aqk;
+                }
+                for row in vecs.iter_mut() {
+                    let vp = row[p];
+                    let vq = row[q];
+                    row[p] = c * vp - s * vq;
+                    row[q] = s * vp + c * vq;
+                }
+            }
+        }
+    }
+    let best = (0..4)
+        .max_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))
+        .unwrap_or(0);
+    let mut e = [vecs[0][best], vecs[1][best], vecs[2][best], vecs[3][best]];
+    let n = e.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if !(n > 0.0) || !n.is_finite() {
+        return [1.0, 0.0, 0.0, 0.0];
+    }
+    for x in e.iter_mut() {
+        *x /= n;
+    }
+    e
+}
+
+/// Rotation maximising `tr(R H) + prior * (q . q0)^2` where `H = sum w a b^T` (source a,
+/// target b): the weighted least-squares rotation taking a onto b, pulled toward `q0`.
+pub fn rotation_from_covariance(h: DMat3, q0: DQuat, prior: f64) -> DQuat {
+    // h.col(c).row(r) = H[r][c]; Horn's S_xy = sum a_x b_y = H[x][y].
+    let s = |r: usize, c: usize| h.col(c)[r];
+    let (sxx, sxy, sxz) = (s(0, 0), s(0, 1), s(0, 2));
+    let (syx, syy, syz) = (s(1, 0), s(1, 1), s(1, 2));
+    let (szx, szy, szz) = (s(2, 0), s(2, 1), s(2, 2));
+    let mut n = [
+        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
+        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
+        [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
+        [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
+    ];
+    let q0v = [q0.w, q0.x, q0.y, q0.z];
+    for i in 0..4 {
+        for j in 0..4 {
+            n[i][j] += prior * q0v[i] * q0v[j];
+        }
+    }
+    let e = top_eigenvector4(n);
+    let q = DQuat::from_xyzw(e[1], e[2], e[3], e[0]).normalize();
+    // Keep the hemisphere of the prior so sequences stay continuous.
+    if q.dot(q0) < 0.0 {
+        -q
+    } else {
+        q
+    }
+}
+
+/// Weighted rigid fit with a free translation: (R, t) minimising `sum w |R a + t - b|^2`,
+/// pulled toward `q0` by `prior` (relative to the spread of the data).
+pub fn fit_rigid(src: &[DVec3], dst: &[DVec3], w: &[f64], q0: DQuat, prior: f64) -> Rigid {
+    let sw: f64 = w.iter().sum();
+    if !(sw > 0.0) {
+        return Rigid {
+            r: q0,
+            t: DVec3::ZERO,
+        };
+    }
+    let ca = src.iter().zip(w).map(|(a, w)| *a * *w).sum::<DVec3>() / sw;
+    let cb = dst.iter().zip(w).map(|(b, w)| *b * *w).sum::<DVec3>() / sw;
+    let mut h = DMat3::ZERO;
+    let mut spread = 0.0;
+    for ((a, b), w) in src.iter().zip(dst).zip(w) {
+        let a = *a - ca;
+        h += outer(a * *w, *b - cb);
+        spread += w * a.length_squared();
+    }
+    let r = rotation_from_covariance(h, q0, prior * spread.max(1e-300));
+    Rigid { r, t: cb - r * ca }
+}
+
+/// Outer product a b^T as a column-major matrix.
+pub fn outer(a: DVec3, b: DVec3) -> DMat3 {
+    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
+}
+
+/// Distance from `p` to the segment [a, b] (to `a` when the segment is a point).
+pub fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
+    let d = b - a;
+    let l2 = d.length_squared();
+    let s = if l2 > 0.0 {
+        ((p - a).dot(d) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + d * s)).length()
+}
+
+/// Minimises `w^T Q w - 2 b^T w` subject to `w >= 0`, `sum w = 1` by an active-set loop on the
+/// equality-constrained KKT system: solve, drop the most negative weight, repeat. `q` is
+/// row-major c x c and must be positive definite (callers add a ridge).
+pub fn simplex_qp(q: &[f64], b: &[f64], c: usize) -> Vec<f64> {
+    let mut active: Vec<usize> = (0..c).collect();
+    let mut out = vec![0.0; c];
+    while !active.is_empty() {
+        let m = active.len();
+        // KKT: [Q 1; 1^T 0] [w; mu] = [b; 1]
+        let dim = m + 1;
+        let mut a = vec![0.0; dim * dim];
+        let mut r = vec![0.0; dim];
+        for (ii, &i) in active.iter().enumerate() {
+            for (jj, &j) in active.iter().enumerate() {
+                a[ii * dim + jj] = q[i * c + j];
+            }
+            a[ii * dim + m] = 1.0;
+            a[m * dim + ii] = 1.0;
+            r[ii] = b[i];
+        }
+        r[m] = 1.0;
+        let Some(sol) = solve_dense(&mut a, &mut r, dim) else {
+            break;
+        };
+        let (worst, wmin) = (0..m)
+            .map(|ii| (ii, sol[ii]))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .unwrap_or((0, 0.0));
+        if wmin >= 0.0 || m == 1 {
+            out.iter_mut().for_each(|x| *x = 0.0);
+            for (ii, &i) in active.iter().enumerate() {
+                out[i] = sol[ii].max(0.0);
+            }
+            let s: f64 = out.iter().sum();
+            if s > 0.0 {
+                out.iter_mut().for_each(|x| *x /= s);
+                return out;
+            }
+            break;
+        }
+        active.remove(worst);
+    }
+    // Singular system: fall back to the single best column.
+    let best = (0..c)
+        .min_by(|&i, &j| (q[i * c + i] - 2.0 * b[i]).total_cmp(&(q[j * c + j] - 2.0 * b[j])))
+        .unwrap_or(0);
+    out.iter_mut().for_each(|x| *x = 0.0);
+    if c > 0 {
+        out[best] = 1.0;
+    }
+    out
+}
+
+/// Gaussian elimination with partial pivoting on a row-major n x n system; None if singular.
+pub fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
+    let scale = a.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
+    for col in 0..n {
+        let piv =
+            (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
+        if a[piv * n + col].abs() <= 1e-13 * scale {
+            return None;
+        }
+        if piv != col {
+            for k in 0..n {
+                a.swap(piv * n + k, col * n + k);
+            }
+            b.swap(piv, col);
+        }
+        for row in col + 1..n {
+            let f = a[row * n + col] / a[col * n + col];
+            if f != 0.0 {
+                for k in col..n {
+                    a[row * n + k] -= f * a[col * n + k];
+                }
+                b[row] -= f * b[col];
+            }
+        }
+    }
+    let mut x = vec![0.0; n];
+    for row in (0..n).rev() {
+        let mut s = b[row];
+        for k in row + 1..n {
+            s -= a[row * n + k] * x[k];
+        }
+        x[row] = s / a[row * n + row];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rot_err(a: DQuat, b: DQuat) -> f64 {
+        a.angle_between(b)
+    }
+
+    #[test]
+    fn recovers_general_rotation_and_translation() {
+        let r = DQuat::from_axis_angle(DVec3::new(1.0, 2.0, -0.5).normalize(), 2.1);
+        let t = DVec3::new(0.3, -1.0, 2.0);
+        let src: Vec<DVec3> = (0..20)
+            .map(|i| DVec3::new((i as f64).sin(), (i as f64 * 0.7).cos(), i as f64 * 0.1))
+            .collect();
+        let dst: Vec<DVec3> = src.iter().map(|a| r * *a + t).collect();
+        let f = fit_rigid(&src, &dst, &vec![1.0; 20], DQuat::IDENTITY, 1e-9);
+        assert!(rot_err(f.r, r) < 1e-9);
+        assert!((f.t - t).length() < 1e-9);
+    }
+
+    #[test]
+    fn half_turns_are_recovered() {
+        for axis in [
+            DVec3::X,
+            DVec3::Y,
+            DVec3::Z,
+            DVec3::new(1.0, 1.0, 0.0).normalize(),
+        ] {
+            let r = DQuat::from_axis_angle(axis, std::f64::consts::PI);
+            let src = [DVec3::X, DVec3::Y, DVec3::Z, DVec3::new(0.3, -0.2, 0.9)];
+            let dst: Vec<DVec3> = src.iter().map(|a| r * *a).collect();
+            let f = fit_rigid(&src, &dst, &[1.0; 4], DQuat::IDENTITY, 1e-9);
+            let err: f64 = src
+                .iter()
+                .zip(&dst)
+                .map(|(a, b)| (f.apply(*a) - *b).length())
+                .sum();
+            assert!(err < 1e-8, "axis {axis}: {err}");
+        }
+    }
+
+    #[test]
+    fn reflected_data_still_gives_a_proper_rotation() {
+        let src = [DVec3::X, DVec3::Y, DVec3::Z, DVec3::new(1.0, 1.0, 1.0)];
+        let dst: Vec<DVec3> = src.iter().map(|a| DVec3::new(-a.x, a.y, a.z)).collect();
+        let f = fit_rigid(&src, &dst, &[1.0; 4], DQuat::IDENTITY, 1e-9);
+        let m = DMat3::from_quat(f.r);
+        assert!((m.determinant() - 1.0).abs() < 1e-9);
+        assert!(f.r.is_finite());
+    }
+
+    #[test]
+    fn collinear_points_keep_the_prior_about_their_line() {
+        let prior = DQuat::from_axis_angle(DVec3::X, 0.4);
+        // Points on the x axis, rotated by 0.3 rad about z: the spin about x is undetermined.
+        let r = DQuat::from_axis_angle(DVec3::Z, 0.3);
+        let src: Vec<DVec3> = (0..5).map(|i| DVec3::X * i as f64).collect();
+        let dst: Vec<DVec3> = src.iter().map(|a| r * *a).collect();
+        let f = fit_rigid(&src, &dst, &[1.0; 5], prior, 1e-6);
+        for (a, b) in src.iter().zip(&dst) {
+            assert!((f.apply(*a) - *b).length() < 1e-5);
+        }
+        // The undetermined spin about the line follows the prior: the prior's y axis maps
+        // like the prior does up to the determined part.
+        let spin = (r.inverse() * f.r).to_axis_angle();
+        assert!((spin.1 - 0.4).abs() < 1e-3, "spin {spin:?}");
+    }
+
+    #[test]
+    fn coplanar_and_duplicate_points_fit_exactly() {
+        let r = DQuat::from_axis_angle(DVec3::new(0.2, 1.0, 0.3).normalize(), 1.0);
+        let mut src: Vec<DVec3> = (0..6)
+            .map(|i| DVec3::new(i as f64 % 3.0, (i / 3) as f64, 0.0))
+            .collect();
+        src.extend(src.clone());
+        let dst: Vec<DVec3> = src.iter().map(|a| r * *a).collect();
+        let f = fit_rigid(&src, &dst, &vec![1.0; src.len()], DQuat::IDENTITY, 1e-9);
+        assert!(rot_err(f.r, r) < 1e-7);
+        // All points identical: only a translation is determined; rotation stays the prior.
+        let same = vec![DVec3::ONE; 4];
+        let moved = vec![DVec3::new(2.0, 1.0, 1.0); 4];
+        let g = fit_rigid(&same, &moved, &[1.0; 4], DQuat::IDENTITY, 1e-6);
+        assert!(rot_err(g.r, DQuat::IDENTITY) < 1e-9);
+        assert!((g.apply(DVec3::ONE) - moved[0]).length() < 1e-12);
+    }
+
+    #[test]
+    fn simplex_qp_respects_constraints() {
+        // Unconstrained optimum (2, -1) -> constrained to the simplex: (1, 0).
+        let q = [1.0, 0.0, 0.0, 1.0];
+        let w = simplex_qp(&q, &[2.0, -1.0], 2);
+        assert!((w[0] - 1.0).abs() < 1e-12 && w[1].abs() < 1e-12);
+        let w = simplex_qp(&q, &[0.7, 0.3], 2);
+        assert!((w[0] - 0.7).abs() < 1e-12 && (w[1] - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn segment_distance_cases() {
+        let (a, b) = (DVec3::ZERO, DVec3::X * 2.0);
+        assert!((segment_distance(DVec3::new(1.0, 1.0, 0.0), a, b) - 1.0).abs() < 1e-12);
+        assert!((segment_distance(DVec3::new(3.0, 0.0, 0.0), a, b) - 1.0).abs() < 1e-12);
+        assert!((segment_distance(DVec3::Y, a, a) - 1.0).abs() < 1e-12);
+    }
+}
