@@ -1,12 +1,15 @@
-use std::path::PathBuf;
+use anyhow::Context;
+use riggs::io::{bvh, dnerf, gaussian_ply, gltf, ground_truth, mesh_seq};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
 
 /// Arguments of `riggs info`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  riggs info ../shared/data/gltf/CesiumMan.glb\n  riggs info out/snake --json"
+    after_help = "Examples:\n  riggs info ../shared/data/gltf/CesiumMan.glb\n  riggs info ../shared/data/video/cesiumman --json\n  riggs info out/snake"
 )]
 pub struct Args {
-    /// A D-NeRF dataset folder, mesh-sequence folder, Gaussian PLY (file or folder), glTF/GLB, BVH, rig or ground-truth folder.
+    /// A D-NeRF dataset folder, mesh-sequence folder, Gaussian PLY (file or folder), glTF/GLB, BVH or ground-truth folder.
     pub path: PathBuf,
     /// Print one JSON object instead of text.
     #[arg(long)]
@@ -15,5 +18,128 @@ pub struct Args {
 
 /// Runs `riggs info`.
 pub fn run(a: Args) -> anyhow::Result<()> {
-    anyhow::bail!("{}: riggs info is being built", a.path.display())
+    let v = describe(&a.path).with_context(|| format!("cannot describe {}", a.path.display()))?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        print_text(&v, 0);
+    }
+    Ok(())
+}
+
+fn print_text(v: &Value, indent: usize) {
+    let pad = " ".repeat(indent);
+    if let Value::Object(m) = v {
+        for (k, x) in m {
+            match x {
+                Value::Object(_) => {
+                    println!("{pad}{k}:");
+                    print_text(x, indent + 2);
+                }
+                Value::Array(items) if items.iter().any(Value::is_object) => {
+                    println!("{pad}{k}:");
+                    for it in items {
+                        print_text(it, indent + 2);
+                        println!();
+                    }
+                }
+                _ => println!("{pad}{k}: {x}"),
+            }
+        }
+    }
+}
+
+fn describe(p: &Path) -> anyhow::Result<Value> {
+    let ext = p
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if p.is_file() {
+        return match ext.as_deref() {
+            Some("glb" | "gltf") => {
+                let g = gltf::read(p)?;
+                let a = &g.asset;
+                let mesh = a.mesh.as_ref();
+                let clips: Vec<Value> = a
+                    .clips
+                    .iter()
+                    .map(|c| {
+                        let (t0, t1) = c.range().unwrap_or((0.0, 0.0));
+                        let keys = c.channels.iter().map(|ch| ch.times.len()).max().unwrap_or(0);
+                        json!({"name": c.name, "seconds": t1 - t0, "start": t0, "keys": keys, "channels": c.channels.len(),
+                               "frames_at_24fps": gltf::sample_times(c, 24.0).len()})
+                    })
+                    .collect();
+                let skel = crate::cli::skeleton_of(a);
+                Ok(
+                    json!({"kind": "gltf", "joints": a.joints.len(), "max_depth": skel.max_depth(),
+                          "vertices": mesh.map_or(0, |m| m.positions.len()), "triangles": mesh.map_or(0, |m| m.indices.len() / 3),
+                          "influences": mesh.map_or(0, |m| m.influences.k), "morph_targets": mesh.map_or(0, |m| m.morph_targets.len()),
+                          "clips": clips, "notes": g.notes}),
+                )
+            }
+            Some("bvh") => {
+                let b = bvh::read(p)?;
+                Ok(
+                    json!({"kind": "bvh", "joints": b.len(), "max_depth": b.skeleton().max_depth(), "frames": b.frames,
+                          "frame_time": b.frame_time, "fps": 1.0 / b.frame_time, "seconds": b.duration()}),
+                )
+            }
+            Some("ply") => {
+                let g = gaussian_ply::read(p)?;
+                let iso = matches!(g.scales, riggs::scene::Scales::Isotropic(_));
+                Ok(
+                    json!({"kind": "gaussians", "elements": g.len(), "sh_degree": g.sh_degree, "isotropic": iso,
+                          "bbox_diagonal": riggs::scene::bbox_diagonal(&g.positions)}),
+                )
+            }
+            _ => anyhow::bail!("unknown file type (expected .glb, .gltf, .bvh, .ply or a folder)"),
+        };
+    }
+    anyhow::ensure!(p.is_dir(), "no such file or folder");
+    let mut out = serde_json::Map::new();
+    if p.join("transforms_train.json").is_file() || p.join("transforms.json").is_file() {
+        let ds = dnerf::read(p)?;
+        let splits: serde_json::Map<String, Value> = ds
+            .splits
+            .iter()
+            .map(|(n, f)| (n.clone(), json!({"frames": f.len(), "time_min": f.first().map(|x| x.time), "time_max": f.last().map(|x| x.time)})))
+            .collect();
+        out.insert("kind".into(), json!("dnerf"));
+        out.insert("width".into(), json!(ds.width));
+        out.insert("height".into(), json!(ds.height));
+        out.insert(
+            "cameras".into(),
+            json!(ds.splits.iter().map(|(_, f)| f.len()).sum::<usize>()),
+        );
+        out.insert("splits".into(), Value::Object(splits));
+    }
+    for gt_dir in [p.to_path_buf(), p.join("gt")] {
+        if gt_dir.join(ground_truth::JSON_NAME).is_file() {
+            let gt = ground_truth::read(&gt_dir)?;
+            let s = &gt.sequence;
+            let gtv = json!({"frames": s.frames(), "elements": s.n, "triangles": s.faces.len(), "joints": gt.skeleton.len(),
+                             "moving_joints": gt.moving_joints(1e-5), "max_depth": gt.skeleton.max_depth(),
+                             "seconds": s.times.last().copied().unwrap_or(0.0) - s.times.first().copied().unwrap_or(0.0)});
+            if out.is_empty() {
+                out.insert("kind".into(), json!("ground_truth"));
+            }
+            out.insert("ground_truth".into(), gtv);
+            break;
+        }
+    }
+    if !out.is_empty() {
+        return Ok(Value::Object(out));
+    }
+    let plys = mesh_seq::natural_files(p, &["ply"])?;
+    if plys.first().is_some_and(|f| gaussian_ply::read(f).is_ok()) {
+        let (g, s) = gaussian_ply::read_sequence(p, 24.0)?;
+        return Ok(
+            json!({"kind": "gaussian_sequence", "frames": s.frames(), "elements": g.len(), "sh_degree": g.sh_degree}),
+        );
+    }
+    let s = mesh_seq::read(p, 24.0)?;
+    Ok(
+        json!({"kind": "mesh_sequence", "frames": s.frames(), "elements": s.n, "triangles": s.faces.len()}),
+    )
 }

@@ -2,9 +2,17 @@
 //! the file, the place and the problem. Writers write atomically (temp file + rename).
 
 pub mod atomic;
+pub mod bvh;
 pub mod dnerf;
+pub mod gaussian_ply;
+pub mod gltf;
+pub mod mesh_seq;
+pub mod motion;
+pub mod ply;
+pub mod ground_truth;
 
 pub use atomic::write_atomic;
+pub use motion::{load_motion, LoadOptions, Motion};
 
 use std::path::PathBuf;
 

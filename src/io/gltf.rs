@@ -1,0 +1,933 @@
+//! Skinned, animated glTF 2.0 (.gltf with embedded or external buffers, .glb) into the
+//! standard skinned asset, and sampling of one clip into a ground-truth sequence.
+//!
+//! Joint trees are rooted at the skin's root joint; static transforms of non-joint
+//! ancestors are folded into the root joint. Vertex weights that do not sum to 1
+//! (CesiumMan has 210) are renormalised, as three.js and Blender do on import.
+//! STEP and CUBICSPLINE channels are resampled to LINEAR keys.
+
+use super::IoError;
+use crate::scene::{GroundTruth, Sequence, Skeleton, SparseWeights};
+use base64::Engine;
+use glam::{DMat4, DQuat, DVec3};
+use gltf::animation::{util::ReadOutputs, Interpolation, Property};
+use riggs_exporters::{
+    Channel, ChannelValues, Clip, Influences, Joint, MorphWeights, ProxyMesh, SkinnedAsset, Trs,
+};
+use std::path::Path;
+
+/// Largest accepted file, so a bogus path cannot exhaust memory.
+const MAX_BYTES: u64 = 2 << 30;
+/// Sub-steps per key interval when resampling CUBICSPLINE channels.
+const CUBIC_SUBSTEPS: usize = 8;
+
+/// A skinned glTF asset as read, with notes on what the reader had to repair.
+#[derive(Clone, Debug)]
+pub struct GltfAsset {
+    /// The asset in the standard form.
+    pub asset: SkinnedAsset,
+    /// Human-readable notes (renormalised weights, resampled channels, ignored parts).
+    pub notes: Vec<String>,
+}
+
+/// Reads the first skin of a glTF/GLB file, every mesh it deforms (merged), and every clip.
+pub fn read(path: &Path) -> Result<GltfAsset, IoError> {
+    let meta = std::fs::metadata(path).map_err(|e| IoError::os(path, e))?;
+    if meta.len() > MAX_BYTES {
+        return Err(IoError::format(
+            path,
+            "file",
+            format!(
+                "{} bytes is larger than the {MAX_BYTES} accepted",
+                meta.len()
+            ),
+        ));
+    }
+    let bytes = std::fs::read(path).map_err(|e| IoError::os(path, e))?;
+    let gltf = gltf::Gltf::from_slice(&bytes)
+        .map_err(|e| IoError::format(path, "document", e.to_string()))?;
+    let buffers = load_buffers(path, &gltf)?;
+    Reader {
+        path,
+        doc: &gltf.document,
+        buffers: &buffers,
+        notes: Vec::new(),
+    }
+    .read()
+}
+
+fn load_buffers(path: &Path, gltf: &gltf::Gltf) -> Result<Vec<Vec<u8>>, IoError> {
+    let mut out = Vec::new();
+    for b in gltf.document.buffers() {
+        let place = format!("buffers[{}]", b.index());
+        let data = match b.source() {
+            gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
+                IoError::format(path, &place, "refers to a GLB binary chunk that is missing")
+            })?,
+            gltf::buffer::Source::Uri(uri) if uri.starts_with("data:") => {
+                let (_, b64) = uri
+                    .split_once(";base64,")
+                    .ok_or_else(|| IoError::format(path, &place, "data URI is not base64"))?;
+                base64::engine::general_purpose::STANDARD
+                    .decode(b64)
+                    .map_err(|e| IoError::format(path, &place, format!("bad base64: {e}")))?
+            }
+            gltf::buffer::Source::Uri(uri) => {
+                if uri.contains("..") || uri.starts_with('/') || uri.contains(':') {
+                    return Err(IoError::format(
+                        path,
+                        &place,
+                        format!("buffer uri {uri:?} leaves the asset's folder"),
+                    ));
+                }
+                let p = path.parent().unwrap_or(Path::new(".")).join(uri);
+                std::fs::read(&p).map_err(|e| IoError::os(p, e))?
+            }
+        };
+        if data.len() < b.length() {
+            return Err(IoError::format(
+                path,
+                &place,
+                format!("holds {} bytes but declares {}", data.len(), b.length()),
+            ));
+        }
+        out.push(data);
+    }
+    Ok(out)
+}
+
+struct Reader<'a> {
+    path: &'a Path,
+    doc: &'a gltf::Document,
+    buffers: &'a [Vec<u8>],
+    notes: Vec<String>,
+}
+
+impl<'a> Reader<'a> {
+    fn err(&self, place: impl Into<String>, problem: impl Into<String>) -> IoError {
+        IoError::format(self.path, place, problem)
+    }
+
+    /// Checks that an accessor's bytes lie inside its buffer before anything reads it.
+    fn check_accessor(&self, a: &gltf::Accessor, place: &str) -> Result<usize, IoError> {
+        let count = a.count();
+        if count == 0 {
+            return Err(self.err(place, format!("accessor {} is empty", a.index())));
+        }
+        if let Some(view) = a.view() {
+            let elem = a.size();
+            let stride = view.stride().unwrap_or(elem);
+            let need = a.offset() + stride * (count - 1) + elem;
+            let buf_len = self
+                .buffers
+                .get(view.buffer().index())
+                .map_or(0, |b| b.len());
+            if need > view.length() || view.offset() + view.length() > buf_len {
+                return Err(self.err(
+                    place,
+                    format!(
+                        "accessor {} ({count} elements) runs past the end of its buffer",
+                        a.index()
+                    ),
+                ));
+            }
+        }
+        Ok(count)
+    }
+
+    fn read(mut self) -> Result<GltfAsset, IoError> {
+        let skin = self
+            .doc
+            .skins()
+            .next()
+            .ok_or_else(|| self.err("skins", "the file has no skin"))?;
+        let n_nodes = self.doc.nodes().len();
+        let mut node_parent = vec![None; n_nodes];
+        for n in self.doc.nodes() {
+            for c in n.children() {
+                node_parent[c.index()] = Some(n.index());
+            }
+        }
+        let skin_nodes: Vec<usize> = skin.joints().map(|j| j.index()).collect();
+        if skin_nodes.is_empty() {
+            return Err(self.err(
+                format!("skins[{}].joints", skin.index()),
+                "the skin has no joints",
+            ));
+        }
+        let is_joint = |n: usize| skin_nodes.contains(&n);
+        // Order joints so that parents precede children (skins need not list them that way).
+        let depth = |mut n: usize| {
+            let mut d = 0;
+            while let Some(p) = node_parent[n] {
+                d += 1;
+                n = p;
+                if d > n_nodes {
+                    break;
+                }
+            }
+            d
+        };
+        let mut order: Vec<usize> = (0..skin_nodes.len()).collect();
+        order.sort_by_key(|&i| depth(skin_nodes[i]));
+        let mut skin_to_asset = vec![0usize; skin_nodes.len()];
+        for (a, &s) in order.iter().enumerate() {
+            skin_to_asset[s] = a;
+        }
+        let nodes: Vec<gltf::Node> = self.doc.nodes().collect();
+        let mut joints = Vec::with_capacity(order.len());
+        let mut roots = Vec::new();
+        for &s in &order {
+            let node = &nodes[skin_nodes[s]];
+            let (t, r, sc) = node.transform().decomposed();
+            let mut rest = Trs {
+                translation: t,
+                rotation: r,
+                scale: sc,
+            };
+            // Nearest joint ancestor; non-joint nodes in between are folded when static.
+            let mut up = node_parent[node.index()];
+            let mut between = DMat4::IDENTITY;
+            while let Some(p) = up {
+                if is_joint(p) {
+                    break;
+                }
+                between = trs_of(&nodes[p]) * between;
+                up = node_parent[p];
+            }
+            let parent =
+                up.map(|p| skin_to_asset[skin_nodes.iter().position(|&x| x == p).unwrap_or(0)]);
+            if between != DMat4::IDENTITY {
+                rest = fold(&between, &rest).ok_or_else(|| {
+                    self.err(format!("nodes[{}]", node.index()), "a non-joint ancestor with non-uniform scale or shear sits above this joint")
+                })?;
+            }
+            if parent.is_none() {
+                roots.push((joints.len(), between));
+            }
+            joints.push(Joint {
+                name: node
+                    .name()
+                    .map_or_else(|| format!("joint_{}", node.index()), str::to_string),
+                parent,
+                rest,
+            });
+        }
+        dedupe_names(&mut joints);
+        let root_fold: Vec<(usize, DMat4)> = roots.clone();
+        if roots.len() > 1 {
+            // One common root: add an identity joint above the skin's several roots.
+            for j in &mut joints {
+                j.parent = Some(j.parent.map_or(0, |p| p + 1));
+            }
+            joints.insert(
+                0,
+                Joint {
+                    name: "riggs_root".into(),
+                    parent: None,
+                    rest: Trs::default(),
+                },
+            );
+            self.notes.push(format!(
+                "the skin has {} root joints: added a common root joint",
+                roots.len()
+            ));
+        }
+        let shift = usize::from(roots.len() > 1);
+        let asset_of_skin = |s: usize| skin_to_asset[s] + shift;
+
+        let mut inverse_binds = vec![[0f32; 16]; joints.len()];
+        if shift == 1 {
+            inverse_binds[0] = DMat4::IDENTITY.to_cols_array().map(|v| v as f32);
+        }
+        match skin.inverse_bind_matrices() {
+            Some(acc) => {
+                let n = self.check_accessor(&acc, "skin.inverseBindMatrices")?;
+                if n < skin_nodes.len() {
+                    return Err(self.err(
+                        "skin.inverseBindMatrices",
+                        format!("{n} matrices for {} joints", skin_nodes.len()),
+                    ));
+                }
+                let reader = skin.reader(|b| self.buffers.get(b.index()).map(|v| v.as_slice()));
+                let ibms = reader
+                    .read_inverse_bind_matrices()
+                    .ok_or_else(|| self.err("skin.inverseBindMatrices", "unreadable"))?;
+                for (s, m) in ibms.take(skin_nodes.len()).enumerate() {
+                    let flat: Vec<f32> = m.iter().flatten().copied().collect();
+                    if flat.iter().any(|v| !v.is_finite()) {
+                        return Err(self.err(
+                            format!("skin.inverseBindMatrices[{s}]"),
+                            "contains NaN or infinite values",
+                        ));
+                    }
+                    inverse_binds[asset_of_skin(s)].copy_from_slice(&flat);
+                }
+            }
+            None => {
+                for (s, _) in skin_nodes.iter().enumerate() {
+                    inverse_binds[asset_of_skin(s)] =
+                        DMat4::IDENTITY.to_cols_array().map(|v| v as f32);
+                }
+            }
+        }
+
+        let mesh = self.read_meshes(skin.index(), &asset_of_skin, skin_nodes.len())?;
+        let mut asset = SkinnedAsset {
+            name: self
+                .path
+                .file_stem()
+                .map_or_else(|| "asset".into(), |s| s.to_string_lossy().into_owned()),
+            joints,
+            inverse_binds,
+            mesh: Some(mesh),
+            splats: None,
+            clips: Vec::new(),
+        };
+        let joint_of_node = |n: usize| skin_nodes.iter().position(|&x| x == n).map(asset_of_skin);
+        for anim in self.doc.animations() {
+            let clip = self.read_clip(
+                &anim,
+                &joint_of_node,
+                &root_fold,
+                shift,
+                asset.mesh.as_ref().map_or(0, |m| m.morph_targets.len()),
+            )?;
+            asset.clips.push(clip);
+        }
+        Ok(GltfAsset {
+            asset,
+            notes: self.notes,
+        })
+    }
+
+    fn read_meshes(
+        &mut self,
+        skin: usize,
+        asset_of_skin: &dyn Fn(usize) -> usize,
+        n_skin: usize,
+    ) -> Result<ProxyMesh, IoError> {
+        let mut mesh = ProxyMesh::default();
+        let mut k = 0usize;
+        let mut renormalised = 0usize;
+        let mut influences: Vec<Vec<(u16, f32)>> = Vec::new();
+        let mut default_targets: Option<usize> = None;
+        for node in self
+            .doc
+            .nodes()
+            .filter(|n| n.skin().map(|s| s.index()) == Some(skin))
+        {
+            let Some(m) = node.mesh() else { continue };
+            for prim in m.primitives() {
+                let place = format!("meshes[{}].primitives[{}]", m.index(), prim.index());
+                if prim.mode() != gltf::mesh::Mode::Triangles {
+                    self.notes.push(format!(
+                        "{place}: mode {:?} skipped (triangles only)",
+                        prim.mode()
+                    ));
+                    continue;
+                }
+                for (sem, acc) in prim.attributes() {
+                    self.check_accessor(&acc, &format!("{place}.attributes.{}", sem.to_string()))?;
+                }
+                if let Some(acc) = prim.indices() {
+                    self.check_accessor(&acc, &format!("{place}.indices"))?;
+                }
+                let r = prim.reader(|b| self.buffers.get(b.index()).map(|v| v.as_slice()));
+                let base = mesh.positions.len() as u32;
+                let pos: Vec<[f32; 3]> = r
+                    .read_positions()
+                    .ok_or_else(|| self.err(&place, "no POSITION"))?
+                    .collect();
+                if pos.iter().flatten().any(|v| !v.is_finite()) {
+                    return Err(self.err(
+                        format!("{place}.attributes.POSITION"),
+                        "contains NaN or infinite values",
+                    ));
+                }
+                let n = pos.len();
+                match r.read_indices() {
+                    Some(ix) => {
+                        for i in ix.into_u32() {
+                            if i as usize >= n {
+                                return Err(self.err(
+                                    format!("{place}.indices"),
+                                    format!("index {i} past the {n} vertices"),
+                                ));
+                            }
+                            mesh.indices.push(base + i);
+                        }
+                    }
+                    None => mesh.indices.extend(base..base + n as u32),
+                }
+                let mut infl = vec![Vec::new(); n];
+                let mut set = 0;
+                while let (Some(js), Some(ws)) = (r.read_joints(set), r.read_weights(set)) {
+                    for (v, (j, w)) in js.into_u16().zip(ws.into_f32()).enumerate().take(n) {
+                        for s in 0..4 {
+                            if w[s] != 0.0 {
+                                if !(w[s] > 0.0) || !w[s].is_finite() {
+                                    return Err(self.err(
+                                        format!("{place}.attributes.WEIGHTS_{set}"),
+                                        format!("vertex {v} has weight {}", w[s]),
+                                    ));
+                                }
+                                let js = j[s] as usize;
+                                if js >= n_skin {
+                                    return Err(self.err(
+                                        format!("{place}.attributes.JOINTS_{set}"),
+                                        format!("vertex {v} uses joint {js} of {n_skin}"),
+                                    ));
+                                }
+                                infl[v].push((asset_of_skin(js) as u16, w[s]));
+                            }
+                        }
+                    }
+                    set += 1;
+                }
+                if set == 0 {
+                    return Err(self.err(&place, "a skinned primitive without JOINTS_0/WEIGHTS_0"));
+                }
+                // Morph targets (positions only).
+                let targets: Vec<Vec<[f32; 3]>> = r
+                    .read_morph_targets()
+                    .map(|(p, _, _)| p.map_or_else(|| vec![[0.0; 3]; n], |it| it.collect()))
+                    .collect();
+                if mesh.positions.is_empty() {
+                    mesh.morph_targets = vec![Vec::new(); targets.len()];
+                    default_targets = Some(targets.len());
+                }
+                if Some(targets.len()) != default_targets {
+                    return Err(self.err(
+                        &place,
+                        "primitives of the skinned meshes have different morph target counts",
+                    ));
+                }
+                for (acc, t) in mesh.morph_targets.iter_mut().zip(targets) {
+                    acc.extend(t.into_iter().take(n));
+                }
+                for inf in &mut infl {
+                    // Merge duplicate joints, then renormalise.
+                    inf.sort_by_key(|x| x.0);
+                    inf.dedup_by(|a, b| {
+                        if a.0 == b.0 {
+                            b.1 += a.1;
+                            true
+                        } else {
+                            false
+                        }
+                    });
+                    let sum: f32 = inf.iter().map(|x| x.1).sum();
+                    if sum <= 0.0 {
+                        inf.push((asset_of_skin(0) as u16, 1.0));
+                        renormalised += 1;
+                    } else if (sum - 1.0).abs() > 1e-3 {
+                        inf.iter_mut().for_each(|x| x.1 /= sum);
+                        renormalised += 1;
+                    }
+                    k = k.max(inf.len());
+                }
+                mesh.positions.extend(pos);
+                influences.extend(infl);
+            }
+        }
+        if mesh.positions.is_empty() {
+            return Err(self.err("meshes", "no triangle mesh uses the skin"));
+        }
+        if renormalised > 0 {
+            self.notes.push(format!(
+                "renormalised the weights of {renormalised} vertices that did not sum to 1"
+            ));
+        }
+        let mut inf = Influences {
+            k,
+            joints: vec![0; influences.len() * k],
+            weights: vec![0.0; influences.len() * k],
+        };
+        for (v, list) in influences.iter().enumerate() {
+            for (s, (j, w)) in list.iter().enumerate() {
+                inf.joints[v * k + s] = *j;
+                inf.weights[v * k + s] = *w;
+            }
+        }
+        mesh.influences = inf;
+        Ok(mesh)
+    }
+
+    fn read_clip(
+        &mut self,
+        anim: &gltf::Animation,
+        joint_of_node: &dyn Fn(usize) -> Option<usize>,
+        roots: &[(usize, DMat4)],
+        shift: usize,
+        targets: usize,
+    ) -> Result<Clip, IoError> {
+        let mut clip = Clip {
+            name: anim
+                .name()
+                .map_or_else(|| format!("clip_{}", anim.index()), str::to_string),
+            ..Clip::default()
+        };
+        for ch in anim.channels() {
+            let place = format!("animations[{}].channels[{}]", anim.index(), ch.index());
+            let sampler = ch.sampler();
+            let n_in = self.check_accessor(&sampler.input(), &format!("{place}.sampler.input"))?;
+            self.check_accessor(&sampler.output(), &format!("{place}.sampler.output"))?;
+            let r = ch.reader(|b| self.buffers.get(b.index()).map(|v| v.as_slice()));
+            let times: Vec<f32> = r
+                .read_inputs()
+                .ok_or_else(|| self.err(&place, "unreadable input"))?
+                .collect();
+            if times.iter().any(|t| !t.is_finite()) || times.windows(2).any(|w| !(w[1] > w[0])) {
+                return Err(self.err(
+                    format!("{place}.sampler.input"),
+                    "key times must be finite and strictly increasing",
+                ));
+            }
+            let interp = sampler.interpolation();
+            let per_key = if interp == Interpolation::CubicSpline {
+                3
+            } else {
+                1
+            };
+            let outputs = r
+                .read_outputs()
+                .ok_or_else(|| self.err(&place, "unreadable output"))?;
+            let node = ch.target().node().index();
+            if ch.target().property() == Property::MorphTargetWeights {
+                let ReadOutputs::MorphTargetWeights(w) = outputs else {
+                    continue;
+                };
+                let w: Vec<f32> = w.into_f32().collect();
+                if targets == 0 || w.len() != n_in * targets * per_key {
+                    return Err(self.err(
+                        &place,
+                        format!(
+                            "{} morph weights for {n_in} keys and {targets} targets",
+                            w.len()
+                        ),
+                    ));
+                }
+                let rows: Vec<Vec<f32>> = (0..n_in)
+                    .map(|i| w[(i * per_key + per_key / 2) * targets..][..targets].to_vec())
+                    .collect();
+                let (times, rows) = to_linear(&times, &rows, interp, &w, targets, |v| v.to_vec());
+                clip.morph_weights = Some(MorphWeights {
+                    times,
+                    weights: rows.concat(),
+                });
+                continue;
+            }
+            let Some(joint) = joint_of_node(node) else {
+                self.notes.push(format!(
+                    "{place}: targets node {node}, which is not a joint of the skin: ignored"
+                ));
+                continue;
+            };
+            let fold_m = roots
+                .iter()
+                .find(|(j, _)| j + shift == joint)
+                .map(|(_, m)| *m)
+                .filter(|m| *m != DMat4::IDENTITY);
+            let values = match outputs {
+                ReadOutputs::Translations(it) => {
+                    let flat: Vec<[f32; 3]> = it.collect();
+                    let keys: Vec<[f32; 3]> = (0..n_in)
+                        .map(|i| {
+                            flat.get(i * per_key + per_key / 2)
+                                .copied()
+                                .unwrap_or([0.0; 3])
+                        })
+                        .collect();
+                    let (t, mut v) = to_linear(&times, &keys, interp, &flat.concat(), 3, |s| {
+                        [s[0], s[1], s[2]]
+                    });
+                    if let Some(m) = fold_m {
+                        v.iter_mut().for_each(|p| {
+                            *p = m
+                                .transform_point3(DVec3::from(p.map(f64::from)))
+                                .as_vec3()
+                                .to_array()
+                        });
+                    }
+                    (t, ChannelValues::Translation(v))
+                }
+                ReadOutputs::Rotations(it) => {
+                    let flat: Vec<[f32; 4]> = it.into_f32().collect();
+                    let keys: Vec<[f32; 4]> = (0..n_in)
+                        .map(|i| {
+                            flat.get(i * per_key + per_key / 2)
+                                .copied()
+                                .unwrap_or([0.0, 0.0, 0.0, 1.0])
+                        })
+                        .collect();
+                    let (t, mut v) = to_linear(&times, &keys, interp, &flat.concat(), 4, |s| {
+                        [s[0], s[1], s[2], s[3]]
+                    });
+                    for q in v.iter_mut() {
+                        let mut dq =
+                            DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64);
+                        if !(dq.length() > 1e-6) {
+                            return Err(self.err(
+                                format!("{place}.sampler.output"),
+                                "a rotation key is zero or NaN",
+                            ));
+                        }
+                        dq = dq.normalize();
+                        if let Some(m) = fold_m {
+                            dq = (DQuat::from_mat4(&m).normalize() * dq).normalize();
+                        }
+                        *q = [dq.x as f32, dq.y as f32, dq.z as f32, dq.w as f32];
+                    }
+                    (t, ChannelValues::Rotation(v))
+                }
+                ReadOutputs::Scales(it) => {
+                    let flat: Vec<[f32; 3]> = it.collect();
+                    let keys: Vec<[f32; 3]> = (0..n_in)
+                        .map(|i| {
+                            flat.get(i * per_key + per_key / 2)
+                                .copied()
+                                .unwrap_or([1.0; 3])
+                        })
+                        .collect();
+                    let (t, mut v) = to_linear(&times, &keys, interp, &flat.concat(), 3, |s| {
+                        [s[0], s[1], s[2]]
+                    });
+                    if let Some(m) = fold_m {
+                        let s = m.x_axis.truncate().length() as f32;
+                        v.iter_mut()
+                            .for_each(|p| p.iter_mut().for_each(|x| *x *= s));
+                    }
+                    (t, ChannelValues::Scale(v))
+                }
+                ReadOutputs::MorphTargetWeights(_) => continue,
+            };
+            if values.1.len() != values.0.len() {
+                return Err(self.err(
+                    format!("{place}.sampler.output"),
+                    "output count does not match the input count",
+                ));
+            }
+            if interp != Interpolation::Linear {
+                self.notes
+                    .push(format!("{place}: {interp:?} resampled to LINEAR keys"));
+            }
+            clip.channels.push(Channel {
+                joint,
+                times: values.0,
+                values: values.1,
+            });
+        }
+        Ok(clip)
+    }
+}
+
+/// Converts STEP and CUBICSPLINE keys to LINEAR ones (exact for STEP up to a tiny
+/// interval, sampled for CUBICSPLINE), returning times and values.
+fn to_linear<T: Clone>(
+    times: &[f32],
+    keys: &[T],
+    interp: Interpolation,
+    flat: &[f32],
+    width: usize,
+    make: impl Fn(&[f32]) -> T,
+) -> (Vec<f32>, Vec<T>) {
+    match interp {
+        Interpolation::Linear => (times.to_vec(), keys.to_vec()),
+        Interpolation::Step => {
+            let (mut t, mut v) = (Vec::new(), Vec::new());
+            for i in 0..times.len() {
+                if i > 0 {
+                    t.push(times[i] - 1e-4 * (times[i] - times[i - 1]));
+                    v.push(keys[i - 1].clone());
+                }
+                t.push(times[i]);
+                v.push(keys[i].clone());
+            }
+            (t, v)
+        }
+        Interpolation::CubicSpline => {
+            // flat holds (in-tangent, value, out-tangent) per key, `width` floats each.
+            let at = |i: usize, part: usize, c: usize| flat[(i * 3 + part) * width + c];
+            let (mut t, mut v) = (Vec::new(), Vec::new());
+            for i in 0..times.len() {
+                t.push(times[i]);
+                v.push(keys[i].clone());
+                if i + 1 == times.len() {
+                    break;
+                }
+                let dt = times[i + 1] - times[i];
+                for s in 1..CUBIC_SUBSTEPS {
+                    let u = s as f32 / CUBIC_SUBSTEPS as f32;
+                    let (u2, u3) = (u * u, u * u * u);
+                    let val: Vec<f32> = (0..width)
+                        .map(|c| {
+                            (2.0 * u3 - 3.0 * u2 + 1.0) * at(i, 1, c)
+                                + (u3 - 2.0 * u2 + u) * dt * at(i, 2, c)
+                                + (-2.0 * u3 + 3.0 * u2) * at(i + 1, 1, c)
+                                + (u3 - u2) * dt * at(i + 1, 0, c)
+                        })
+                        .collect();
+                    t.push(times[i] + u * dt);
+                    v.push(make(&val));
+                }
+            }
+            (t, v)
+        }
+    }
+}
+
+fn trs_of(node: &gltf::Node) -> DMat4 {
+    let (t, r, s) = node.transform().decomposed();
+    Trs {
+        translation: t,
+        rotation: r,
+        scale: s,
+    }
+    .matrix()
+}
+
+/// `m * rest` as a TRS, when `m` is a rotation, translation and uniform scale.
+fn fold(m: &DMat4, rest: &Trs) -> Option<Trs> {
+    let (s, r, t) = m.to_scale_rotation_translation();
+    if (s.x - s.y).abs() > 1e-6 * s.x.abs() || (s.x - s.z).abs() > 1e-6 * s.x.abs() {
+        return None;
+    }
+    let p = t + r * (s.x * DVec3::from(rest.translation.map(f64::from)));
+    let q = (r * DQuat::from_xyzw(
+        rest.rotation[0] as f64,
+        rest.rotation[1] as f64,
+        rest.rotation[2] as f64,
+        rest.rotation[3] as f64,
+    ))
+    .normalize();
+    Some(Trs {
+        translation: p.as_vec3().to_array(),
+        rotation: [q.x as f32, q.y as f32, q.z as f32, q.w as f32],
+        scale: rest.scale.map(|v| v * s.x as f32),
+    })
+}
+
+fn dedupe_names(joints: &mut [Joint]) {
+    let mut seen = std::collections::HashSet::new();
+    for (i, j) in joints.iter_mut().enumerate() {
+        if !seen.insert(j.name.clone()) {
+            j.name = format!("{}_{i}", j.name);
+            seen.insert(j.name.clone());
+        }
+    }
+}
+
+/// Frame times at `fps` from the clip's first key to its last.
+pub fn sample_times(clip: &Clip, fps: f32) -> Vec<f32> {
+    let Some((a, b)) = clip.range() else {
+        return vec![0.0];
+    };
+    let n = ((b - a) * fps + 1e-4).floor() as usize + 1;
+    (0..n).map(|i| a + i as f32 / fps).collect()
+}
+
+/// Samples one clip of a skinned asset at `times` into a ground-truth sequence: skinned
+/// mesh vertices, joint world positions and skinning matrices per frame, and weights.
+pub fn to_ground_truth(
+    asset: &SkinnedAsset,
+    clip: &Clip,
+    times: &[f32],
+) -> Result<GroundTruth, crate::scene::SceneError> {
+    let mesh = asset
+        .mesh
+        .as_ref()
+        .ok_or_else(|| crate::scene::SceneError::Invalid("the asset has no mesh".into()))?;
+    let rest_world: Vec<DMat4> = asset
+        .inverse_binds
+        .iter()
+        .map(|m| DMat4::from_cols_array(&m.map(f64::from)).inverse())
+        .collect();
+    let skeleton = Skeleton {
+        names: asset.joints.iter().map(|j| j.name.clone()).collect(),
+        parents: asset.joints.iter().map(|j| j.parent).collect(),
+        rest: rest_world
+            .iter()
+            .map(|m| m.w_axis.truncate().as_vec3().to_array())
+            .collect(),
+    };
+    let per_frame: Vec<(Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<[f32; 16]>)> = {
+        use rayon::prelude::*;
+        times
+            .par_iter()
+            .map(|&t| {
+                let world = asset.world_at(clip, t);
+                let skin = asset.skin_matrices(clip, t);
+                (
+                    asset.skinned_mesh(clip, t),
+                    world
+                        .iter()
+                        .map(|m| m.w_axis.truncate().as_vec3().to_array())
+                        .collect(),
+                    skin.iter()
+                        .map(|m| m.to_cols_array().map(|v| v as f32))
+                        .collect(),
+                )
+            })
+            .collect()
+    };
+    let faces = mesh
+        .indices
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    let mut frames = Vec::with_capacity(times.len());
+    let mut joint_positions = Vec::new();
+    let mut joint_transforms = Vec::new();
+    for (p, j, m) in per_frame {
+        frames.push(p);
+        joint_positions.extend(j);
+        joint_transforms.extend(m);
+    }
+    let inf = &mesh.influences;
+    let weights = SparseWeights {
+        k: inf.k,
+        joints: inf.joints.iter().map(|&j| j as u32).collect(),
+        weights: inf.weights.clone(),
+    };
+    Ok(GroundTruth {
+        skeleton,
+        joint_positions,
+        joint_transforms,
+        weights,
+        sequence: Sequence::from_frames(times.to_vec(), frames, faces)?,
+    })
+}
+
+/// Picks a clip by name or index ("0", "Walk"); the first clip when `which` is None.
+pub fn pick_clip<'c>(asset: &'c SkinnedAsset, which: Option<&str>) -> Result<&'c Clip, String> {
+    let names = || {
+        asset
+            .clips
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match which {
+        None => asset
+            .clips
+            .first()
+            .ok_or_else(|| "the asset has no animation clip".to_string()),
+        Some(w) => asset
+            .clips
+            .iter()
+            .find(|c| c.name == w)
+            .or_else(|| w.parse::<usize>().ok().and_then(|i| asset.clips.get(i)))
+            .ok_or_else(|| format!("no clip {w:?}; the asset has: {}", names())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn shared(name: &str) -> Option<PathBuf> {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data/gltf")
+            .join(name);
+        if p.exists() {
+            Some(p)
+        } else {
+            eprintln!("skipping: {} not found (../shared is absent)", p.display());
+            None
+        }
+    }
+
+    #[test]
+    fn shared_assets_have_their_documented_figures() {
+        for (name, joints, verts, secs, frames) in [
+            ("CesiumMan.glb", 19, 3273, 2.0, 49),
+            ("RiggedFigure.glb", 19, 370, 1.25, 31),
+            ("RiggedSimple.glb", 2, 96, 2.0417, 50),
+            ("SimpleSkin.gltf", 2, 10, 5.5, 133),
+        ] {
+            let Some(p) = shared(name) else { return };
+            let a = read(&p).unwrap();
+            assert_eq!(a.asset.joints.len(), joints, "{name}");
+            assert_eq!(
+                a.asset.mesh.as_ref().unwrap().positions.len(),
+                verts,
+                "{name}"
+            );
+            let clip = &a.asset.clips[0];
+            let (t0, t1) = clip.range().unwrap();
+            assert!(((t1 - t0) - secs).abs() < 1e-3, "{name}: {t0}..{t1}");
+            let times = sample_times(clip, 24.0);
+            assert_eq!(times.len(), frames, "{name}");
+            let gt = to_ground_truth(&a.asset, clip, &times).unwrap();
+            gt.skeleton.validate().unwrap();
+            gt.weights.validate(joints).unwrap();
+        }
+    }
+
+    #[test]
+    fn cesiumman_matches_blender_skinned_vertices() {
+        // Blender's evaluated mesh, Z up: glTF (x, y, z) arrives as (x, -z, y).
+        let Some(p) = shared("CesiumMan.glb") else {
+            return;
+        };
+        let npy = p
+            .parent()
+            .unwrap()
+            .join("../video/cesiumman/gt/train_vertices.npy");
+        let Ok(bytes) = std::fs::read(&npy) else {
+            return;
+        };
+        let header_len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+        let data: Vec<f32> = bytes[10 + header_len..]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let a = read(&p).unwrap();
+        let clip = &a.asset.clips[0];
+        let v = a.asset.mesh.as_ref().unwrap().positions.len();
+        let diag = crate::scene::bbox_diagonal(&a.asset.skinned_mesh(clip, 0.0));
+        let mut worst = 0f32;
+        for frame in [0usize, 33, 99] {
+            let t = frame as f32 / 99.0 * 2.0;
+            let ours = a.asset.skinned_mesh(clip, t);
+            for (i, q) in ours.iter().enumerate() {
+                let b = &data[(frame * v + i) * 3..][..3];
+                let d =
+                    ((q[0] - b[0]).powi(2) + (-q[2] - b[1]).powi(2) + (q[1] - b[2]).powi(2)).sqrt();
+                worst = worst.max(d / diag);
+            }
+        }
+        assert!(worst < 1e-4, "worst {worst} of the diagonal");
+    }
+
+    #[test]
+    fn bad_files_are_clear_errors() {
+        let d = std::env::temp_dir().join(format!("riggs-gltf-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let cases: [(&str, &[u8], &str); 3] = [
+            ("trunc.glb", b"glTF\x02\x00\x00\x00", "document"),
+            (
+                "noskin.gltf",
+                br#"{"asset": {"version": "2.0"}}"#,
+                "no skin",
+            ),
+            ("bad.gltf", b"{ not json", "document"),
+        ];
+        for (name, bytes, needle) in cases {
+            let p = d.join(name);
+            std::fs::write(&p, bytes).unwrap();
+            let e = read(&p).unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains(needle), "{e}");
+        }
+        if let Some(src) = shared("CesiumMan.glb") {
+            let bytes = std::fs::read(src).unwrap();
+            let p = d.join("cut.glb");
+            std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+            assert!(read(&p).unwrap_err().to_string().contains("cut.glb"));
+        }
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+}

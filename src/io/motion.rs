@@ -1,0 +1,117 @@
+//! One entry point for every deforming input: detects the format of a path and returns
+//! the motion it holds (elements over time), with ground truth when the input has a rig.
+
+use super::{gaussian_ply, gltf, ground_truth, mesh_seq, IoError};
+use crate::scene::{Gaussians, GroundTruth, Sequence};
+use std::path::Path;
+
+/// Elements moving over time, as any reader provides them.
+#[derive(Clone, Debug)]
+pub struct Motion {
+    /// The tracked elements.
+    pub sequence: Sequence,
+    /// The rest-frame Gaussians when the elements are Gaussians.
+    pub gaussians: Option<Gaussians>,
+    /// The known rig, for inputs that have one (sampled glTF, synthetic creatures).
+    pub ground_truth: Option<GroundTruth>,
+    /// What the input was, for reports ("gltf", "ground_truth", "mesh_sequence", "gaussians").
+    pub source: String,
+}
+
+/// Options for inputs that need a sampling rate or a clip.
+#[derive(Clone, Debug)]
+pub struct LoadOptions {
+    /// Frames per second for glTF clips and frame folders.
+    pub fps: f32,
+    /// glTF clip by name or index; the first when None.
+    pub clip: Option<String>,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        LoadOptions {
+            fps: 24.0,
+            clip: None,
+        }
+    }
+}
+
+/// Reads a glTF/GLB, a ground-truth folder (or a synth dataset with `gt/`), a folder of
+/// mesh frames, a folder of Gaussian PLY frames or a single Gaussian PLY.
+pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if path.is_file() {
+        return match ext.as_deref() {
+            Some("glb" | "gltf") => {
+                let a = gltf::read(path)?;
+                let clip = gltf::pick_clip(&a.asset, opt.clip.as_deref())
+                    .map_err(|p| IoError::format(path, "animations", p))?;
+                let times = gltf::sample_times(clip, opt.fps);
+                let gt = gltf::to_ground_truth(&a.asset, clip, &times)
+                    .map_err(|e| IoError::format(path, "skin", e.to_string()))?;
+                Ok(Motion {
+                    sequence: gt.sequence.clone(),
+                    gaussians: None,
+                    ground_truth: Some(gt),
+                    source: "gltf".into(),
+                })
+            }
+            Some("ply") => {
+                let g = gaussian_ply::read(path)?;
+                let sequence =
+                    Sequence::from_frames(vec![0.0], vec![g.positions.clone()], Vec::new())
+                        .map_err(|e| IoError::format(path, "values", e.to_string()))?;
+                Ok(Motion {
+                    sequence,
+                    gaussians: Some(g),
+                    ground_truth: None,
+                    source: "gaussians".into(),
+                })
+            }
+            _ => Err(IoError::format(
+                path,
+                "file",
+                "not a motion input: expected .glb, .gltf, .ply or a folder",
+            )),
+        };
+    }
+    if !path.is_dir() {
+        return Err(IoError::format(path, "path", "does not exist"));
+    }
+    for gt_dir in [path.to_path_buf(), path.join("gt")] {
+        if gt_dir.join(ground_truth::JSON_NAME).is_file() {
+            let gt = ground_truth::read(&gt_dir)?;
+            return Ok(Motion {
+                sequence: gt.sequence.clone(),
+                gaussians: None,
+                ground_truth: Some(gt),
+                source: "ground_truth".into(),
+            });
+        }
+    }
+    let plys = mesh_seq::natural_files(path, &["ply"])?;
+    if let Some(first) = plys.first() {
+        let is_gaussian = super::ply::read(first)?
+            .iter()
+            .any(|e| e.name == "vertex" && e.col("f_dc_0").is_some());
+        if is_gaussian {
+            let (g, sequence) = gaussian_ply::read_sequence(path, opt.fps)?;
+            return Ok(Motion {
+                sequence,
+                gaussians: Some(g),
+                ground_truth: None,
+                source: "gaussians".into(),
+            });
+        }
+    }
+    let sequence = mesh_seq::read(path, opt.fps)?;
+    Ok(Motion {
+        sequence,
+        gaussians: None,
+        ground_truth: None,
+        source: "mesh_sequence".into(),
+    })
+}
