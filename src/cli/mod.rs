@@ -1,6 +1,9 @@
 //! Subcommands. Each file holds one subcommand's arguments and its `run`.
 
+mod export;
 mod info;
+mod sample;
+mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -19,13 +22,35 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand)]
 pub enum Command {
+    /// Write a rig or a skinned glTF as GLB and USD (checked, reduced, with the error it costs).
+    Export(export::Args),
     /// Print what an input holds: frames, cameras, elements, joints, clip length.
     Info(info::Args),
+    /// Sample a skinned, animated glTF into a ground-truth sequence.
+    Sample(sample::Args),
+    /// Render a synthetic creature as a D-NeRF dataset with ground truth (skeleton, weights, motion).
+    Synth(synth::Args),
 }
 
 /// Runs one subcommand.
 pub fn run(c: Command) -> anyhow::Result<()> {
     match c {
+        Command::Export(a) => export::run(a),
         Command::Info(a) => info::run(a),
+        Command::Sample(a) => sample::run(a),
+        Command::Synth(a) => synth::run(a),
+    }
+}
+
+/// The rest skeleton of a skinned asset (joint world positions from the inverse binds).
+pub fn skeleton_of(a: &riggs_exporters::SkinnedAsset) -> riggs::scene::Skeleton {
+    riggs::scene::Skeleton {
+        names: a.joints.iter().map(|j| j.name.clone()).collect(),
+        parents: a.joints.iter().map(|j| j.parent).collect(),
+        rest: a
+            .rest_world()
+            .iter()
+            .map(|m| m.w_axis.truncate().as_vec3().to_array())
+            .collect(),
     }
 }
