@@ -22,7 +22,7 @@ lavapipe_present() { compgen -G '/usr/share/vulkan/icd.d/lvp_icd*.json' >/dev/nu
 
 # The stamp is the hash of everything that decides what gets installed.
 wanted_stamp() {
-  cat tools/requirements.txt tools/package-lock.json tools/package.json "${BASH_SOURCE[0]}" \
+  cat tools/requirements.txt tools/package-lock.json tools/package.json tools/setup.sh \
     | sha256sum | cut -d' ' -f1
 }
 

@@ -163,3 +163,11 @@ def test_three_js_and_vtk_agree(gltf_dir, tmp_path):
     for i, t in enumerate(times):
         err = np.abs(vtk_skinned_points(asset, t) - three[i]).max() / diag
         assert err <= 1e-6, f"t={t}: three.js and VTK differ by {err:.2e} of the diagonal"
+
+
+def test_read_ground_truth_refuses_truncated_file(gltf_dir, tmp_path):
+    run_riggs("sample", gltf_dir / "SimpleSkin.gltf", "--out", tmp_path / "gt")
+    points = tmp_path / "gt" / "points.f32"
+    points.write_bytes(points.read_bytes()[:-4])
+    with pytest.raises(AssertionError, match="points.f32"):
+        read_ground_truth(tmp_path / "gt")
