@@ -72,7 +72,7 @@ fi
 # 2. Python venv.
 PYTHON=${RIGGS_PYTHON:-}
 if [[ -z "$PYTHON" ]]; then
-  for cand in python3.11 python3; do
+  for cand in python3.11 python3 /root/.pyenv/versions/3.11*/bin/python3.11 /usr/bin/python3.11; do
     if command -v "$cand" >/dev/null \
       && [[ "$("$cand" -c 'import sys; print("%d.%d" % sys.version_info[:2])')" == "$PY_WANT" ]]; then
       PYTHON=$cand
