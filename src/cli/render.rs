@@ -1,0 +1,142 @@
+use anyhow::Context;
+use glam::Vec3;
+use riggs::render::{self, png::save_png, Params};
+use riggs::scene::Camera;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `riggs render`.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Renders a Gaussian PLY from an orbit camera around the Gaussians' centre.\n\nExamples:\n  riggs render scene.ply --out img.png\n  riggs render scene.ply --azimuth 45 --elevation 30 --size 800 --out img.png\n  riggs render scene.ply --turntable 8 --out turn.png   (writes turn_000.png ... turn_007.png)"
+)]
+pub struct Args {
+    /// A 3DGS Gaussian PLY.
+    pub input: PathBuf,
+    /// Output PNG (with --turntable, the frame number is added before the extension).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Image width and height in pixels.
+    #[arg(long, default_value_t = 512)]
+    pub size: u32,
+    /// Camera azimuth around +Y in degrees (0 looks from +Z).
+    #[arg(long, default_value_t = 0.0)]
+    pub azimuth: f32,
+    /// Camera elevation in degrees.
+    #[arg(long, default_value_t = 20.0)]
+    pub elevation: f32,
+    /// Distance from the centre (default: the bounding sphere fills the view).
+    #[arg(long)]
+    pub distance: Option<f32>,
+    /// Horizontal field of view in degrees.
+    #[arg(long, default_value_t = 40.0)]
+    pub fov: f32,
+    /// Background colour as r,g,b in [0, 1].
+    #[arg(long, default_value = "1,1,1", value_parser = parse_rgb)]
+    pub background: [f32; 3],
+    /// Write RGBA with the coverage as alpha.
+    #[arg(long)]
+    pub alpha: bool,
+    /// Render N views evenly spaced in azimuth, starting at --azimuth.
+    #[arg(long)]
+    pub turntable: Option<u32>,
+}
+
+fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>().map_err(|e| format!("{t:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [r, g, b] if v.iter().all(|c| (0.0..=1.0).contains(c)) => Ok([r, g, b]),
+        _ => Err(format!("{s:?}: want three numbers in [0, 1] like 1,1,1")),
+    }
+}
+
+/// Centre and radius of the central 96% of the points per axis (robust to stray splats).
+fn frame(points: &[[f32; 3]]) -> (Vec3, f32) {
+    if points.is_empty() {
+        return (Vec3::ZERO, 1.0);
+    }
+    let mut lo = [0.0f32; 3];
+    let mut hi = [0.0f32; 3];
+    for a in 0..3 {
+        let mut v: Vec<f32> = points.iter().map(|p| p[a]).collect();
+        v.sort_unstable_by(f32::total_cmp);
+        lo[a] = v[v.len() * 2 / 100];
+        hi[a] = v[(v.len() * 98 / 100).min(v.len() - 1)];
+    }
+    let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
+    (0.5 * (lo + hi), (0.5 * (hi - lo).length()).max(1e-6))
+}
+
+/// `img.png` -> `img_003.png`.
+fn numbered(out: &Path, i: u32) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = out
+        .extension()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "png".into());
+    out.with_file_name(format!("{stem}_{i:03}.{ext}"))
+}
+
+/// Runs `riggs render`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (1..=16384).contains(&a.size),
+        "--size {} must be in 1..=16384",
+        a.size
+    );
+    anyhow::ensure!(
+        a.fov > 0.0 && a.fov < 179.0,
+        "--fov {} must be in (0, 179) degrees",
+        a.fov
+    );
+    anyhow::ensure!(a.turntable != Some(0), "--turntable needs at least 1 view");
+    let g = riggs::io::gaussian_ply::read(&a.input)?;
+    g.validate()
+        .with_context(|| format!("{}", a.input.display()))?;
+    let params = Params::from(&g);
+    let (centre, radius) = frame(&g.positions);
+    let fov = a.fov.to_radians();
+    let dist = a.distance.unwrap_or(1.1 * radius / (0.5 * fov).sin());
+    anyhow::ensure!(
+        dist.is_finite() && dist > 0.0,
+        "--distance {dist} must be positive"
+    );
+    let views = a.turntable.unwrap_or(1);
+    for i in 0..views {
+        let az = (a.azimuth + 360.0 * i as f32 / views as f32).to_radians();
+        let el = a.elevation.to_radians();
+        let eye = centre + dist * Vec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos());
+        // Straight up or down: any horizontal up vector works.
+        let up = if el.cos().abs() < 1e-4 {
+            Vec3::Z
+        } else {
+            Vec3::Y
+        };
+        let cam = Camera::look_at(a.size, a.size, fov, eye, centre, up);
+        let out = render::forward(&params, &cam, a.background)?;
+        let path = if a.turntable.is_some() {
+            numbered(&a.out, i)
+        } else {
+            a.out.clone()
+        };
+        save_png(
+            &path,
+            a.size,
+            a.size,
+            &out.rgb,
+            a.alpha.then_some(&out.alpha[..]),
+        )?;
+        eprintln!(
+            "{}: {} of {} Gaussians visible",
+            path.display(),
+            out.stats().visible,
+            params.len()
+        );
+    }
+    Ok(())
+}
