@@ -1,10 +1,8 @@
 //! Subcommands. Each file holds one subcommand's arguments and its `run`.
 
 mod bench;
-mod eval;
 mod export;
 mod info;
-mod rig;
 mod render;
 mod sample;
 mod synth;
@@ -30,12 +28,8 @@ pub enum Command {
     Bench(bench::Args),
     /// Write a rig or a skinned glTF as GLB and USD (checked, reduced, with the error it costs).
     Export(export::Args),
-    /// Print a rig's metrics, compared with ground truth when given.
-    Eval(eval::Args),
     /// Print what an input holds: frames, cameras, elements, joints, clip length.
     Info(info::Args),
-    /// Fit a skeleton, skinning weights and per-frame poses to any deforming capture.
-    Rig(rig::Args),
     /// Sample a skinned, animated glTF into a ground-truth sequence.
     Sample(sample::Args),
     /// Render a Gaussian PLY to PNG from an orbit camera (or a turntable of views).
@@ -49,9 +43,7 @@ pub fn run(c: Command) -> anyhow::Result<()> {
     match c {
         Command::Bench(a) => bench::run(a),
         Command::Export(a) => export::run(a),
-        Command::Eval(a) => eval::run(a),
         Command::Info(a) => info::run(a),
-        Command::Rig(a) => rig::run(a),
         Command::Sample(a) => sample::run(a),
         Command::Render(a) => render::run(a),
         Command::Synth(a) => synth::run(a),
