@@ -27,8 +27,8 @@ if ! cargo build 2>&1 | tee "$LOGS/cargo-build.log"; then
   exit 1
 fi
 
-step "cargo test --workspace"
-cargo test --workspace 2>&1 | tee "$LOGS/cargo-test.log"
+step "cargo test --workspace --no-fail-fast"
+cargo test --workspace --no-fail-fast 2>&1 | tee "$LOGS/cargo-test.log"
 cargo_rc=${PIPESTATUS[0]}
 [[ $cargo_rc -eq 0 ]] || failed_steps+=("cargo test (exit $cargo_rc)")
 
@@ -47,7 +47,7 @@ sum_cargo() {
   grep -E '^test result:' "$LOGS/cargo-test.log" | grep -oE "[0-9]+ $1" | awk '{s += $1} END {print s + 0}'
 }
 py_count() {
-  tail -n 3 "$LOGS/pytest.log" | grep -oE "[0-9]+ $1" | tail -n 1 | awk '{print $1 + 0}'
+  tail -n 1 "$LOGS/pytest.log" | grep -oE "[0-9]+ $1" | tail -n 1 | awk '{print $1 + 0}'
 }
 py_passed=$(py_count passed); py_failed=$(py_count failed); py_errors=$(py_count 'errors?')
 py_skipped=$(py_count skipped)
