@@ -3,9 +3,12 @@
 //! a 2D projection loss against thinned silhouettes.
 
 pub mod adam;
+pub mod data;
 pub mod hull;
 pub mod mlp;
+pub mod model;
 pub mod nodes;
 pub mod project;
 pub mod rng;
 pub mod silhouette;
+pub mod train;

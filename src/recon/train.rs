@@ -1,0 +1,692 @@
+//! The stage-1 training loop: initialisation from the visual hull, one random training view
+//! per iteration, losses `0.8 L1 + 0.2 (1 - SSIM) + mask + ARAP + projection`, Adam with
+//! per-group rates, densification and pruning within a budget, node re-sampling by
+//! farthest-point sampling in trajectory space.
+
+use super::adam::Adam;
+use super::data::View;
+use super::hull::{visual_hull, HullConfig, HullError};
+use super::mlp::Mlp;
+use super::model::{mlp_config, Model, MotionGrads};
+use super::nodes::{self, Binding, Nodes};
+use super::project::Projector;
+use super::rng::Rng;
+use super::silhouette::AdaptiveWeight;
+use crate::render::{self, loss, LogScales, Params, RenderError};
+
+/// SH DC basis constant (colour = 0.5 + C0 * dc).
+const SH_C0: f32 = 0.282_094_8;
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Initialisation from silhouettes failed.
+    #[error("initialisation: {0}")]
+    Hull(#[from] HullError),
+    /// The renderer rejected its inputs.
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    /// Nothing to train on.
+    #[error("{0}")]
+    Input(String),
+}
+
+/// Training settings (see [`TrainConfig::quick`] and [`TrainConfig::default`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainConfig {
+    /// Iterations (one view each).
+    pub iterations: usize,
+    /// Control nodes.
+    pub nodes: usize,
+    /// Gaussians at the start (sampled from the hull).
+    pub init_gaussians: usize,
+    /// Gaussian budget for densification.
+    pub max_gaussians: usize,
+    /// MLP hidden width.
+    pub mlp_width: usize,
+    /// MLP hidden layers.
+    pub mlp_depth: usize,
+    /// Position encoding frequencies.
+    pub pos_freqs: usize,
+    /// Time encoding frequencies.
+    pub time_freqs: usize,
+    /// Weight of the alpha/mask L1 term.
+    pub mask_weight: f32,
+    /// Initial ARAP weight (decays linearly to 0 at `arap_until` of the iterations).
+    pub arap_weight: f32,
+    /// Fraction of training after which ARAP is off.
+    pub arap_until: f32,
+    /// Base weight of the projection loss (adaptive per frame).
+    pub proj_weight: f32,
+    /// Fraction of training at which nodes are re-sampled in trajectory space (none if >= 1).
+    pub resample_at: f32,
+    /// Densify every this many iterations.
+    pub densify_every: usize,
+    /// Densification window as fractions of training.
+    pub densify_from: f32,
+    /// End of densification.
+    pub densify_until: f32,
+    /// Rebind Gaussians to nodes every this many iterations.
+    pub rebind_every: usize,
+    /// Learning rate of Gaussian positions, times the scene extent (decays 100x).
+    pub lr_position: f32,
+    /// Learning rate of log-scales.
+    pub lr_scale: f32,
+    /// Learning rate of opacity logits.
+    pub lr_opacity: f32,
+    /// Learning rate of colours.
+    pub lr_color: f32,
+    /// Learning rate of node positions, times the extent.
+    pub lr_node: f32,
+    /// Learning rate of node radii and weights.
+    pub lr_node_shape: f32,
+    /// Learning rate of the MLP (decays 10x).
+    pub lr_mlp: f32,
+    /// Background colour the frames are composited on.
+    pub background: [f32; 3],
+    /// Hull voxels along the longest side.
+    pub hull_resolution: usize,
+    /// Random seed.
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            iterations: 6000,
+            nodes: 512,
+            init_gaussians: 20_000,
+            max_gaussians: 60_000,
+            mlp_width: 128,
+            mlp_depth: 6,
+            pos_freqs: 10,
+            time_freqs: 6,
+            mask_weight: 0.1,
+            arap_weight: 1e-4,
+            arap_until: 0.25,
+            proj_weight: 1e-3,
+            resample_at: 0.1,
+            densify_every: 100,
+            densify_from: 0.05,
+            densify_until: 0.6,
+            rebind_every: 100,
+            lr_position: 1.6e-4,
+            lr_scale: 5e-3,
+            lr_opacity: 5e-2,
+            lr_color: 2.5e-3,
+            lr_node: 1.6e-4,
+            lr_node_shape: 1e-2,
+            lr_mlp: 8e-4,
+            background: [1.0; 3],
+            hull_resolution: 64,
+            seed: 0,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// A short run for demos and CI-sized checks.
+    pub fn quick() -> Self {
+        TrainConfig {
+            iterations: 1500,
+            nodes: 256,
+            init_gaussians: 8000,
+            max_gaussians: 20_000,
+            mlp_width: 64,
+            mlp_depth: 4,
+            pos_freqs: 8,
+            time_freqs: 6,
+            hull_resolution: 48,
+            ..Self::default()
+        }
+    }
+}
+
+/// One logged point of the training curve.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LogEntry {
+    /// Iteration.
+    pub iteration: usize,
+    /// Seconds of training so far.
+    pub seconds: f64,
+    /// Mean loss over the last interval.
+    pub loss: f64,
+    /// Mean training PSNR over the last interval.
+    pub psnr: f64,
+    /// Gaussians now.
+    pub gaussians: usize,
+}
+
+/// Indices of the optimiser groups.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Groups {
+    /// Gaussian means.
+    pub means: usize,
+    /// Log-scales.
+    pub scales: usize,
+    /// Opacity logits.
+    pub opacity: usize,
+    /// Colours.
+    pub color: usize,
+    /// Node positions.
+    pub node_pos: usize,
+    /// Node log-radii.
+    pub node_rho: usize,
+    /// Node weight logits.
+    pub node_omega: usize,
+    /// MLP parameters.
+    pub mlp: usize,
+}
+
+/// Training state: everything a checkpoint holds.
+#[derive(Clone, Debug)]
+pub struct Trainer {
+    /// The settings.
+    pub config: TrainConfig,
+    /// The model.
+    pub model: Model,
+    /// The optimiser.
+    pub adam: Adam,
+    /// Its groups.
+    pub groups: Groups,
+    /// Iterations done.
+    pub iteration: usize,
+    /// Random state.
+    pub rng: Rng,
+    /// Per-frame projection weights.
+    pub proj: AdaptiveWeight,
+    /// Scene extent (hull diagonal).
+    pub extent: f32,
+    /// Accumulated view-space gradient norm per Gaussian (densification).
+    pub grad_accum: Vec<f32>,
+    /// Visible count per Gaussian (densification).
+    pub grad_count: Vec<u32>,
+    /// Whether the nodes were re-sampled.
+    pub resampled: bool,
+    /// Training curve.
+    pub log: Vec<LogEntry>,
+    /// Seconds trained before this process (for resumed runs).
+    pub seconds: f64,
+}
+
+/// Per-iteration figures.
+#[derive(Clone, Copy, Debug)]
+pub struct StepStats {
+    /// Total loss.
+    pub loss: f64,
+    /// PSNR of the training view.
+    pub psnr: f64,
+}
+
+fn logit(p: f32) -> f32 {
+    (p / (1.0 - p)).ln()
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Mean colour of each point over a few views where it projects inside the silhouette.
+fn initial_colours(points: &[[f32; 3]], views: &[View], background: [f32; 3]) -> Vec<[f32; 3]> {
+    let step = (views.len() / 8).max(1);
+    let sample: Vec<(&View, Projector)> = views
+        .iter()
+        .step_by(step)
+        .map(|v| (v, Projector::new(&v.camera)))
+        .collect();
+    points
+        .iter()
+        .map(|p| {
+            let mut acc = [0.0f32; 3];
+            let mut n = 0.0;
+            for (v, pr) in &sample {
+                let (uv, d) = pr.project(*p);
+                if d > 0.0 && pr.inside(uv) {
+                    let i = uv[1] as usize * v.camera.width as usize + uv[0] as usize;
+                    if v.alpha[i] > 0.5 {
+                        for c in 0..3 {
+                            acc[c] += v.rgb[i][c];
+                        }
+                        n += 1.0;
+                    }
+                }
+            }
+            if n > 0.0 {
+                acc.map(|c| c / n)
+            } else {
+                background.map(|c| 1.0 - c)
+            }
+        })
+        .collect()
+}
+
+impl Trainer {
+    /// A fresh model: Gaussians and nodes sampled from the visual hull of the views.
+    pub fn new(config: TrainConfig, views: &[View]) -> Result<Self, TrainError> {
+        if views.is_empty() {
+            return Err(TrainError::Input("no training views".into()));
+        }
+        let cams: Vec<_> = views.iter().map(|v| v.camera.clone()).collect();
+        let masks: Vec<_> = views.iter().map(|v| v.mask()).collect();
+        let hull = visual_hull(
+            &cams,
+            &masks,
+            &HullConfig {
+                resolution: config.hull_resolution,
+                ..HullConfig::default()
+            },
+        )?;
+        let mut rng = Rng::new(config.seed);
+        let pts = hull.points();
+        let extent = crate::scene::bbox_diagonal(&pts).max(1e-6);
+        // Surface voxels first: the images only see the surface.
+        let mut pool = hull.surface_points();
+        if pool.len() < config.init_gaussians {
+            pool = pts.clone();
+        }
+        let n = config.init_gaussians.max(1);
+        let means: Vec<[f32; 3]> = (0..n)
+            .map(|_| {
+                let p = pool[rng.below(pool.len())];
+                let j = 0.5 * hull.voxel;
+                [
+                    p[0] + j * (2.0 * rng.uniform() - 1.0),
+                    p[1] + j * (2.0 * rng.uniform() - 1.0),
+                    p[2] + j * (2.0 * rng.uniform() - 1.0),
+                ]
+            })
+            .collect();
+        let colours = initial_colours(&means, views, config.background);
+        let gaussians = Params {
+            log_scales: LogScales::Isotropic(vec![(0.7 * hull.voxel).ln(); n]),
+            rotations: vec![[1.0, 0.0, 0.0, 0.0]; n],
+            opacity_logits: vec![logit(0.3); n],
+            sh_degree: 0,
+            sh: colours
+                .iter()
+                .map(|c| c.map(|v| (v - 0.5) / SH_C0))
+                .collect(),
+            means,
+        };
+        let idx = nodes::farthest_point_sampling(
+            &pts.iter().flatten().copied().collect::<Vec<f32>>(),
+            3,
+            config.nodes.max(1),
+        );
+        let node_pos: Vec<[f32; 3]> = idx.iter().map(|&i| pts[i]).collect();
+        let nodes = Nodes::new(node_pos, 0.1 * extent);
+        let mlp = Mlp::new(
+            mlp_config(
+                config.pos_freqs,
+                config.time_freqs,
+                config.mlp_width,
+                config.mlp_depth,
+            ),
+            config.seed ^ 0x5eed,
+        );
+        let mut model = Model {
+            gaussians,
+            nodes,
+            mlp,
+            pos_freqs: config.pos_freqs,
+            time_freqs: config.time_freqs,
+            binding: Binding {
+                k: 0,
+                idx: Vec::new(),
+            },
+            neighbours: Vec::new(),
+        };
+        model.rebind();
+        let mut adam = Adam::default();
+        let m = model.nodes.len();
+        let groups = Groups {
+            means: adam.add_group("means", n * 3, 3, config.lr_position * extent),
+            scales: adam.add_group("scales", n, 1, config.lr_scale),
+            opacity: adam.add_group("opacity", n, 1, config.lr_opacity),
+            color: adam.add_group("color", n * 3, 3, config.lr_color),
+            node_pos: adam.add_group("node_pos", m * 3, 3, config.lr_node * extent),
+            node_rho: adam.add_group("node_rho", m, 1, config.lr_node_shape),
+            node_omega: adam.add_group("node_omega", m, 1, config.lr_node_shape),
+            mlp: adam.add_group("mlp", model.mlp.num_params(), 1, config.lr_mlp),
+        };
+        Ok(Trainer {
+            proj: AdaptiveWeight::new(views.len()),
+            grad_accum: vec![0.0; n],
+            grad_count: vec![0; n],
+            config,
+            model,
+            adam,
+            groups,
+            iteration: 0,
+            rng,
+            extent,
+            resampled: false,
+            log: Vec::new(),
+            seconds: 0.0,
+        })
+    }
+
+    fn frac(&self) -> f32 {
+        self.iteration as f32 / self.config.iterations.max(1) as f32
+    }
+
+    fn update_learning_rates(&mut self) {
+        let f = self.frac().min(1.0);
+        let c = &self.config;
+        // Exponential decay: positions 100x, the MLP 10x over the run.
+        self.adam.groups[self.groups.means].lr = c.lr_position * self.extent * 0.01f32.powf(f);
+        self.adam.groups[self.groups.node_pos].lr = c.lr_node * self.extent * 0.01f32.powf(f);
+        self.adam.groups[self.groups.mlp].lr = c.lr_mlp * 0.1f32.powf(f);
+    }
+
+    /// One iteration on a random view.
+    pub fn step(&mut self, views: &[View]) -> Result<StepStats, TrainError> {
+        let f = self.rng.below(views.len());
+        let view = &views[f];
+        let cam = &view.camera;
+        let (w, h) = (cam.width, cam.height);
+        let cfg = self.config.clone();
+        self.update_learning_rates();
+        if self.iteration > 0 && self.iteration % cfg.rebind_every.max(1) == 0 {
+            self.model.rebind();
+        }
+        // A nearby second time for ARAP.
+        let dt = 1.0 / views.len().max(2) as f32;
+        let t = view.time;
+        let t2 = if t + dt <= 1.0 { t + dt } else { t - dt };
+        let arap_w = if self.frac() < cfg.arap_until {
+            cfg.arap_weight * (1.0 - self.frac() / cfg.arap_until)
+        } else {
+            0.0
+        };
+        let times: &[f32] = if arap_w > 0.0 { &[t, t2] } else { &[t] };
+        let model = &self.model;
+        let batch = model.motion(times);
+        let wts = nodes::weights(&model.gaussians.means, &model.nodes, &model.binding);
+        let means = nodes::warp(
+            &model.gaussians.means,
+            &model.nodes,
+            &model.binding,
+            &wts,
+            &batch.motions[0],
+        );
+        let params = Params {
+            means,
+            ..model.gaussians.clone()
+        };
+        let out = render::forward(&params, cam, cfg.background)?;
+        let (l1, d_l1) = loss::l1(&out.rgb, &view.rgb, w, h)?;
+        let (ss, d_ss) = loss::ssim(&out.rgb, &view.rgb, w, h)?;
+        let psnr = loss::psnr(&out.rgb, &view.rgb, w, h)?;
+        let npix = (w * h) as f32;
+        let mut mask_l = 0.0f64;
+        let d_alpha: Vec<f32> = out
+            .alpha
+            .iter()
+            .zip(&view.alpha)
+            .map(|(a, b)| {
+                let d = a - b;
+                mask_l += d.abs() as f64;
+                let sign = if d > 0.0 {
+                    1.0
+                } else if d < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                };
+                cfg.mask_weight * sign / npix
+            })
+            .collect();
+        let d_rgb: Vec<[f32; 3]> = d_l1
+            .iter()
+            .zip(&d_ss)
+            .map(|(a, b)| std::array::from_fn(|c| 0.8 * a[c] - 0.2 * b[c]))
+            .collect();
+        let mut total = 0.8 * l1 as f64
+            + 0.2 * (1.0 - ss as f64)
+            + cfg.mask_weight as f64 * mask_l / npix as f64;
+        let grads = render::backward(&params, cam, &out, &d_rgb, &d_alpha)?;
+        let wg = nodes::warp_backward(
+            &model.gaussians.means,
+            &model.nodes,
+            &model.binding,
+            &wts,
+            &batch.motions[0],
+            &grads.means,
+        );
+        let mut mg = MotionGrads::zeros(&batch);
+        mg.t[0] = wg.t.clone();
+        mg.r[0] = wg.r.clone();
+        let mut node_pos_grad = wg.p.clone();
+        // Projection loss: deformed nodes against this frame's 2D skeleton.
+        let pa = model.deformed_nodes(&batch.motions[0]);
+        let proj = Projector::new(cam);
+        if let Some(sk) = &view.skeleton {
+            let pj: Vec<Option<([f32; 2], [[f32; 3]; 2])>> =
+                pa.iter().map(|p| proj.project_with_jacobian(*p)).collect();
+            let uv: Vec<[f32; 2]> = pj
+                .iter()
+                .map(|o| o.map_or([f32::NAN; 2], |(uv, _)| uv))
+                .collect();
+            let (lp, guv) = sk.chamfer(&uv);
+            let wp = self.proj.weight(f, cfg.proj_weight);
+            self.proj.record(f, lp);
+            total += (wp * lp) as f64;
+            for (k, o) in pj.iter().enumerate() {
+                if let Some((_, j)) = o {
+                    for a in 0..3 {
+                        let d = wp * (j[0][a] * guv[k][0] + j[1][a] * guv[k][1]);
+                        mg.t[0][k][a] += d;
+                        node_pos_grad[k][a] += d;
+                    }
+                }
+            }
+        }
+        if arap_w > 0.0 {
+            let pb = model.deformed_nodes(&batch.motions[1]);
+            let (la, ga, gb) = nodes::arap(&pa, &pb, &model.neighbours);
+            total += (arap_w * la) as f64;
+            for k in 0..pa.len() {
+                for a in 0..3 {
+                    mg.t[0][k][a] += arap_w * ga[k][a];
+                    mg.t[1][k][a] += arap_w * gb[k][a];
+                    node_pos_grad[k][a] += arap_w * (ga[k][a] + gb[k][a]);
+                }
+            }
+        }
+        let mut mlp_grad = vec![0.0; model.mlp.num_params()];
+        model.motion_backward(&batch, &mg, &mut mlp_grad, &mut node_pos_grad);
+        // View-space gradient norm for densification: |dL/dx'| scaled to pixels.
+        for (i, g) in grads.means.iter().enumerate() {
+            let n = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+            if n > 0.0 {
+                let depth = -proj.to_cam(params.means[i])[2];
+                self.grad_accum[i] += n * depth.max(1e-3) / cam.fx;
+                self.grad_count[i] += 1;
+            }
+        }
+        // Adam updates.
+        let gr = self.groups;
+        let model = &mut self.model;
+        let flat = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
+        let mut means = flat(&model.gaussians.means);
+        self.adam.step(gr.means, &mut means, &flat(&wg.x));
+        unflatten(&means, &mut model.gaussians.means);
+        if let (LogScales::Isotropic(s), LogScales::Isotropic(gs)) =
+            (&mut model.gaussians.log_scales, &grads.log_scales)
+        {
+            self.adam.step(gr.scales, s, gs);
+        }
+        self.adam.step(
+            gr.opacity,
+            &mut model.gaussians.opacity_logits,
+            &grads.opacity_logits,
+        );
+        let mut sh = flat(&model.gaussians.sh);
+        self.adam.step(gr.color, &mut sh, &flat(&grads.sh));
+        unflatten(&sh, &mut model.gaussians.sh);
+        let mut np = flat(&model.nodes.positions);
+        self.adam.step(gr.node_pos, &mut np, &flat(&node_pos_grad));
+        unflatten(&np, &mut model.nodes.positions);
+        self.adam.step(gr.node_rho, &mut model.nodes.rho, &wg.rho);
+        self.adam
+            .step(gr.node_omega, &mut model.nodes.omega, &wg.omega);
+        self.adam.step(gr.mlp, &mut model.mlp.params, &mlp_grad);
+        self.iteration += 1;
+        let it = self.iteration;
+        let de = cfg.densify_every.max(1);
+        let fr = self.frac();
+        if it % de == 0 && fr > cfg.densify_from && fr <= cfg.densify_until {
+            self.densify_and_prune();
+        }
+        if !self.resampled && fr >= cfg.resample_at {
+            self.resample_nodes();
+        }
+        Ok(StepStats { loss: total, psnr })
+    }
+
+    /// Clones (small) or splits (large) the Gaussians with the largest mean view-space
+    /// gradients, up to the budget, and prunes nearly transparent ones.
+    pub fn densify_and_prune(&mut self) {
+        let n = self.model.gaussians.len();
+        let scales = self.model.log_scales().to_vec();
+        let mut avg: Vec<(f32, usize)> = (0..n)
+            .filter(|&i| self.grad_count[i] > 0)
+            .map(|i| (self.grad_accum[i] / self.grad_count[i] as f32, i))
+            .collect();
+        avg.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let room = self.config.max_gaussians.saturating_sub(n);
+        // The top tenth by gradient, when above the median of the visible ones (a quantile
+        // rule: it needs no threshold tuned to the image size).
+        let median = avg.get(avg.len() / 2).map_or(0.0, |a| a.0);
+        let pick: Vec<usize> = avg
+            .iter()
+            .take((n / 10).min(room))
+            .filter(|a| a.0 > 2.0 * median && a.0 > 0.0)
+            .map(|a| a.1)
+            .collect();
+        let split_above = 0.01 * self.extent;
+        let g = &mut self.model.gaussians;
+        let mut added = 0;
+        for &i in &pick {
+            let s = scales[i].exp();
+            let mut m = g.means[i];
+            let mut ls = scales[i];
+            if s > split_above {
+                // Split: two smaller copies displaced by one sigma each way.
+                let d = [self.rng.normal(), self.rng.normal(), self.rng.normal()];
+                for a in 0..3 {
+                    g.means[i][a] += s * d[a];
+                    m[a] -= s * d[a];
+                }
+                ls -= 1.6f32.ln();
+                if let LogScales::Isotropic(v) = &mut g.log_scales {
+                    v[i] = ls;
+                }
+            }
+            g.means.push(m);
+            if let LogScales::Isotropic(v) = &mut g.log_scales {
+                v.push(ls);
+            }
+            g.rotations.push([1.0, 0.0, 0.0, 0.0]);
+            g.opacity_logits.push(g.opacity_logits[i]);
+            g.sh.push(g.sh[i]);
+            added += 1;
+        }
+        let gr = self.groups;
+        for id in [gr.means, gr.scales, gr.opacity, gr.color] {
+            self.adam.grow(id, added);
+        }
+        let total = g.len();
+        let keep: Vec<bool> = (0..total)
+            .map(|i| sigmoid(g.opacity_logits[i]) > 0.005)
+            .collect();
+        if keep.iter().filter(|k| **k).count() >= 16 {
+            self.retain(&keep);
+        }
+        let n = self.model.gaussians.len();
+        self.grad_accum = vec![0.0; n];
+        self.grad_count = vec![0; n];
+        self.model.rebind();
+    }
+
+    fn retain(&mut self, keep: &[bool]) {
+        let g = &mut self.model.gaussians;
+        retain_by(&mut g.means, keep);
+        retain_by(&mut g.rotations, keep);
+        retain_by(&mut g.opacity_logits, keep);
+        retain_by(&mut g.sh, keep);
+        if let LogScales::Isotropic(v) = &mut g.log_scales {
+            retain_by(v, keep);
+        }
+        let gr = self.groups;
+        for id in [gr.means, gr.scales, gr.opacity, gr.color] {
+            self.adam.retain(id, keep);
+        }
+    }
+
+    /// Re-samples the nodes by farthest-point sampling of the Gaussians' trajectories at 16
+    /// times, so nodes spread over parts that move differently, not just over space.
+    pub fn resample_nodes(&mut self) {
+        self.resampled = true;
+        let times: Vec<f32> = (0..16).map(|i| i as f32 / 15.0).collect();
+        let (traj, _) = self.model.trajectories(&times);
+        let n = traj.n;
+        if n == 0 {
+            return;
+        }
+        let mut feat = vec![0.0f32; n * 48];
+        for t in 0..16 {
+            for (i, p) in traj.frame(t).iter().enumerate() {
+                feat[i * 48 + t * 3..i * 48 + t * 3 + 3].copy_from_slice(p);
+            }
+        }
+        let idx = nodes::farthest_point_sampling(&feat, 48, self.config.nodes.max(1));
+        let pos: Vec<[f32; 3]> = idx.iter().map(|&i| self.model.gaussians.means[i]).collect();
+        self.model.nodes = Nodes::new(pos, 0.1 * self.extent);
+        let m = self.model.nodes.len();
+        let gr = self.groups;
+        for (id, len) in [(gr.node_pos, m * 3), (gr.node_rho, m), (gr.node_omega, m)] {
+            let g = &mut self.adam.groups[id];
+            g.m = vec![0.0; len];
+            g.v = vec![0.0; len];
+            g.t = 0;
+        }
+        self.model.rebind();
+    }
+}
+
+fn retain_by<T>(v: &mut Vec<T>, keep: &[bool]) {
+    let mut i = 0;
+    v.retain(|_| {
+        i += 1;
+        keep[i - 1]
+    });
+}
+
+fn unflatten(flat: &[f32], out: &mut [[f32; 3]]) {
+    for (o, c) in out.iter_mut().zip(flat.chunks_exact(3)) {
+        *o = [c[0], c[1], c[2]];
+    }
+}
+
+/// Mean PSNR and SSIM of the node-driven model over `views`.
+pub fn evaluate(
+    model: &Model,
+    views: &[View],
+    background: [f32; 3],
+) -> Result<(f64, f64), TrainError> {
+    if views.is_empty() {
+        return Err(TrainError::Input("no views to evaluate".into()));
+    }
+    let (mut p, mut s) = (0.0, 0.0);
+    for v in views {
+        let b = model.motion(&[v.time]);
+        let params = model.deformed_gaussians(&b.motions[0]);
+        let out = render::forward(&params, &v.camera, background)?;
+        let (w, h) = (v.camera.width, v.camera.height);
+        p += loss::psnr(&out.rgb, &v.rgb, w, h)?.min(99.0);
+        s += loss::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
+    }
+    Ok((p / views.len() as f64, s / views.len() as f64))
+}
