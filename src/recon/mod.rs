@@ -3,11 +3,13 @@
 //! a 2D projection loss against thinned silhouettes.
 
 pub mod adam;
+pub mod checkpoint;
 pub mod data;
 pub mod hull;
 pub mod mlp;
 pub mod model;
 pub mod nodes;
+pub mod pipeline;
 pub mod project;
 pub mod rng;
 pub mod silhouette;

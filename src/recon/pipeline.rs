@@ -1,0 +1,123 @@
+//! Drives training: fresh or resumed from a checkpoint, a progress bar with loss and PSNR,
+//! checkpoints every N iterations, a logged training curve.
+
+use super::checkpoint;
+use super::data::View;
+use super::train::{LogEntry, TrainConfig, TrainError, Trainer};
+use crate::io::IoError;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Why reconstruction stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ReconError {
+    /// Training failed.
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    /// A checkpoint could not be read or written.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// A checkpoint belongs to another run.
+    #[error("{path}: {problem}")]
+    Resume {
+        /// The checkpoint.
+        path: PathBuf,
+        /// What does not match.
+        problem: String,
+    },
+}
+
+/// How to drive a run.
+#[derive(Clone, Debug)]
+pub struct FitOptions {
+    /// Checkpoint file; None for no checkpoints.
+    pub checkpoint: Option<PathBuf>,
+    /// Iterations between checkpoints (rounded up to a multiple of the rebind interval,
+    /// where the node binding is recomputed anyway, so a resumed run continues exactly).
+    pub checkpoint_every: usize,
+    /// Continue from the checkpoint when it exists.
+    pub resume: bool,
+    /// Iterations between training-curve entries.
+    pub log_every: usize,
+    /// Stop after this many iterations in this process (a simulated kill, for tests).
+    pub stop_after: Option<usize>,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            checkpoint: None,
+            checkpoint_every: 500,
+            resume: false,
+            log_every: 50,
+            stop_after: None,
+        }
+    }
+}
+
+/// Trains on `views` (fresh, or resumed when asked and a checkpoint exists).
+pub fn fit(config: TrainConfig, views: &[View], o: &FitOptions) -> Result<Trainer, ReconError> {
+    let mut tr = match (&o.checkpoint, o.resume) {
+        (Some(p), true) if p.exists() => {
+            let t = checkpoint::load(p)?;
+            if t.config != config {
+                return Err(ReconError::Resume {
+                    path: p.clone(),
+                    problem: "the checkpoint was made with other settings; rerun without --resume or with the same preset".into(),
+                });
+            }
+            if t.proj.last.len() != views.len() {
+                return Err(ReconError::Resume {
+                    path: p.clone(),
+                    problem: format!(
+                        "the checkpoint was trained on {} views, this dataset has {}",
+                        t.proj.last.len(),
+                        views.len()
+                    ),
+                });
+            }
+            t
+        }
+        _ => Trainer::new(config, views)?,
+    };
+    let total = tr.config.iterations;
+    let rb = tr.config.rebind_every.max(1);
+    let every = o.checkpoint_every.max(1).div_ceil(rb) * rb;
+    let pb = crate::progress::bar(total as u64, "reconstruct");
+    pb.set_position(tr.iteration as u64);
+    let start = Instant::now();
+    let base = tr.seconds;
+    let (mut acc_l, mut acc_p, mut acc_n) = (0.0f64, 0.0f64, 0usize);
+    let mut done_here = 0;
+    while tr.iteration < total {
+        if o.stop_after.is_some_and(|s| done_here >= s) {
+            break;
+        }
+        let s = tr.step(views)?;
+        done_here += 1;
+        acc_l += s.loss;
+        acc_p += s.psnr.min(99.0);
+        acc_n += 1;
+        tr.seconds = base + start.elapsed().as_secs_f64();
+        if tr.iteration % o.log_every.max(1) == 0 || tr.iteration == total {
+            let e = LogEntry {
+                iteration: tr.iteration,
+                seconds: tr.seconds,
+                loss: acc_l / acc_n as f64,
+                psnr: acc_p / acc_n as f64,
+                gaussians: tr.model.gaussians.len(),
+            };
+            pb.set_prefix(format!("loss {:.4} psnr {:.2} dB", e.loss, e.psnr));
+            tr.log.push(e);
+            (acc_l, acc_p, acc_n) = (0.0, 0.0, 0);
+        }
+        pb.set_position(tr.iteration as u64);
+        if let Some(p) = &o.checkpoint {
+            if tr.iteration % every == 0 || tr.iteration == total {
+                checkpoint::save(&tr, p)?;
+            }
+        }
+    }
+    pb.finish_and_clear();
+    Ok(tr)
+}
