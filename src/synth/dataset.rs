@@ -130,14 +130,19 @@ pub fn write(
     }
     let distance = distance.max(1e-3);
     let camera = |j: &Job| {
-        Camera::look_at(
+        let mut c = Camera::look_at(
             opt.size,
             opt.size,
             CAMERA_ANGLE_X,
             centre + j.dir * distance,
             centre,
             Vec3::Y,
-        )
+        );
+        // The inverse in look_at leaves rounding noise in the last row; readers (and the
+        // D-NeRF convention) want it exactly (0, 0, 0, 1).
+        let m = &mut c.cam_to_world;
+        (m.x_axis.w, m.y_axis.w, m.z_axis.w, m.w_axis.w) = (0.0, 0.0, 0.0, 1.0);
+        c
     };
     let raster = RasterOptions {
         samples: opt.samples,

@@ -3,7 +3,7 @@
 
 use super::creature::{Builder, Creature, Pose};
 use super::SynthError;
-use crate::io::bvh::Bvh;
+use crate::io::bvh::{Bvh, Channel};
 use glam::{Quat, Vec3};
 use std::f32::consts::{PI, TAU};
 use std::path::Path;
@@ -340,22 +340,27 @@ fn walker(path: &Path) -> Result<Creature, SynthError> {
 
 /// A body of capsules along the bones of `bvh`, scaled to 1.7 units tall and driven by it.
 pub fn walker_from(bvh: &Bvh) -> Result<Creature, SynthError> {
-    if bvh.frames < 2 {
-        return Err(SynthError::Option(format!(
-            "the BVH clip has {} frame(s); the walker needs at least 2",
-            bvh.frames
-        )));
-    }
     let rest = bvh.rest_positions();
     let (lo, hi) = crate::scene::bbox(&rest);
     let height = (hi[1] - lo[1]).max(1e-6);
     let scale = 1.7 / height;
-    // Centre the clip: the root's mean position over the clip goes to the origin.
-    let mut mean = Vec3::ZERO;
-    for t in 0..bvh.frames {
-        mean += bvh.pose(t).root_translation;
+    let first = reference_frames(bvh);
+    let poses: Vec<_> = (first..bvh.frames).map(|t| bvh.pose(t)).collect();
+    if poses.len() < 2 {
+        return Err(SynthError::Option(format!(
+            "the BVH clip has {} moving frame(s); the walker needs at least 2",
+            poses.len()
+        )));
     }
-    mean /= bvh.frames as f32;
+    // Walk on a treadmill: remove the straight-line progress over the clip (keeping sway
+    // and bob) and centre the root's mean position, so the body stays large in view.
+    let n = poses.len();
+    let (r0, r1) = (poses[0].root_translation, poses[n - 1].root_translation);
+    let drift = |k: usize| (r1 - r0) * Vec3::new(1.0, 0.0, 1.0) * (k as f32 / (n - 1) as f32);
+    let roots: Vec<Vec3> = (0..n)
+        .map(|k| poses[k].root_translation - drift(k))
+        .collect();
+    let mean = roots.iter().copied().sum::<Vec3>() / n as f32;
     let mut b = Builder::default();
     for j in 0..bvh.len() {
         b.joint(&bvh.names[j], bvh.parents[j], Vec3::from(rest[j]) * scale);
@@ -385,19 +390,49 @@ pub fn walker_from(bvh: &Bvh) -> Result<Creature, SynthError> {
         }
     }
     let (skeleton, mesh) = b.finish();
-    let frames = bvh.frames;
-    let poses: Vec<_> = (0..frames).map(|t| bvh.pose(t)).collect();
+    let duration = bvh.frame_time * (n - 1) as f32;
     let motion = Box::new(move |u: f32| {
-        let f = u.clamp(0.0, 1.0) * (frames - 1) as f32;
-        let i = (f.floor() as usize).min(frames - 2);
+        let f = u.clamp(0.0, 1.0) * (n - 1) as f32;
+        let i = (f.floor() as usize).min(n - 2);
         let a = f - i as f32;
         let (p0, p1) = (&poses[i], &poses[i + 1]);
         let mut p = Pose::rest(p0.rotations.len());
         for (k, r) in p.rotations.iter_mut().enumerate() {
             *r = p0.rotations[k].slerp(p1.rotations[k], a);
         }
-        p.root = (p0.root_translation.lerp(p1.root_translation, a) - mean) * scale;
+        p.root = (roots[i].lerp(roots[i + 1], a) - mean) * scale;
         p
     });
-    Creature::new("walker", skeleton, mesh, bvh.duration(), motion)
+    Creature::new("walker", skeleton, mesh, duration, motion)
+}
+
+/// Leading frames to skip: mocap exports often start with a reference pose (a T-pose)
+/// that the second frame leaves in one jump far larger than any later step.
+fn reference_frames(bvh: &Bvh) -> usize {
+    let c = bvh.channel_count();
+    if bvh.frames < 3 || c == 0 {
+        return 0;
+    }
+    let step = |t: usize| {
+        let (a, b) = (
+            &bvh.values[t * c..(t + 1) * c],
+            &bvh.values[(t + 1) * c..(t + 2) * c],
+        );
+        bvh.channels
+            .iter()
+            .flatten()
+            .zip(a.iter().zip(b))
+            .filter(|(ch, _)| {
+                matches!(
+                    ch,
+                    Channel::Xrotation | Channel::Yrotation | Channel::Zrotation
+                )
+            })
+            .map(|(_, (x, y))| (x - y).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let mut later: Vec<f32> = (1..bvh.frames - 1).map(step).collect();
+    later.sort_by(f32::total_cmp);
+    let typical = later[later.len() / 2];
+    usize::from(step(0) > 10.0 * typical.max(0.1))
 }
