@@ -1,8 +1,12 @@
 //! Subcommands. Each file holds one subcommand's arguments and its `run`.
 
 mod bench;
+mod demo;
+mod eval;
 mod export;
 mod info;
+mod rig;
+mod reconstruct;
 mod render;
 mod sample;
 mod synth;
@@ -24,12 +28,20 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand)]
 pub enum Command {
+    /// The main job on a built-in example: synthetic creature -> rig -> GLB + USD + pictures.
+    Demo(demo::Args),
     /// Benchmarks (print a table of timings and sizes).
     Bench(bench::Args),
     /// Write a rig or a skinned glTF as GLB and USD (checked, reduced, with the error it costs).
     Export(export::Args),
+    /// Print a rig's metrics, compared with ground truth when given.
+    Eval(eval::Args),
+    /// Reconstruct dynamic Gaussians driven by control nodes from a D-NeRF video (RigGS stage 1).
+    Reconstruct(reconstruct::Args),
     /// Print what an input holds: frames, cameras, elements, joints, clip length.
     Info(info::Args),
+    /// Fit a skeleton, skinning weights and per-frame poses to any deforming capture.
+    Rig(rig::Args),
     /// Sample a skinned, animated glTF into a ground-truth sequence.
     Sample(sample::Args),
     /// Render a Gaussian PLY to PNG from an orbit camera (or a turntable of views).
@@ -41,9 +53,13 @@ pub enum Command {
 /// Runs one subcommand.
 pub fn run(c: Command) -> anyhow::Result<()> {
     match c {
+        Command::Demo(a) => demo::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Export(a) => export::run(a),
+        Command::Eval(a) => eval::run(a),
         Command::Info(a) => info::run(a),
+        Command::Reconstruct(a) => reconstruct::run(a),
+        Command::Rig(a) => rig::run(a),
         Command::Sample(a) => sample::run(a),
         Command::Render(a) => render::run(a),
         Command::Synth(a) => synth::run(a),

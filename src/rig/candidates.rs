@@ -1,9 +1,10 @@
 //! Skeleton candidates for dense surface input: nodes near the medial axis, each with a
 //! trajectory over the frames.
 //!
-//! Method (local-centroid contraction): seeds are a farthest-point sample of the template
-//! frame; each seed is moved `iters` times to the centroid of its `K` nearest surface points
-//! (K = max(12, N / 40) by default). For a tube, the centroid of a neighbourhood that spans
+//! Method (local-centroid contraction): the template frame is first reduced to a uniform
+//! farthest-point sample of the surface (2000 points); seeds are a farthest-point sample of
+//! that; each seed is moved `iters` times to the centroid of its `K` nearest surface points
+//! (K = max(12, M / 40) of the M uniform points by default). For a tube, the centroid of a neighbourhood that spans
 //! the cross-section lies on the axis, so seeds slide inward and settle near the medial
 //! axis. A node's trajectory is the mean trajectory of its final neighbourhood (at most 48
 //! members, evenly spread), shifted so it passes through the node at the template frame: the
@@ -77,6 +78,8 @@ fn knn(pts: &[DVec3], q: DVec3, k: usize) -> Vec<usize> {
 /// Options for the contraction.
 #[derive(Clone, Debug)]
 pub struct ContractOptions {
+    /// Size of the uniform surface sample the contraction runs on.
+    pub surface: usize,
     /// Number of seeds (farthest-point sample of the template frame).
     pub seeds: usize,
     /// Neighbourhood size; 0 picks max(12, N / 40).
@@ -88,6 +91,7 @@ pub struct ContractOptions {
 impl Default for ContractOptions {
     fn default() -> Self {
         ContractOptions {
+            surface: 2000,
             seeds: 600,
             k: 0,
             iters: 4,
@@ -99,9 +103,14 @@ impl Default for ContractOptions {
 pub fn contract(seq: &Sequence, template: usize, o: &ContractOptions) -> Tracks {
     let n = seq.n;
     let t = seq.frames();
-    let rest: Vec<DVec3> = seq.frame(template).iter().map(|p| v(*p)).collect();
-    let seeds = farthest_point_sample(&rest, o.seeds.min(n));
-    let k = if o.k == 0 { (n / 40).max(12) } else { o.k }.min(n);
+    // A uniform surface sample first, so the neighbourhood size means the same extent in
+    // dense and sparse regions of the input.
+    let all: Vec<DVec3> = seq.frame(template).iter().map(|p| v(*p)).collect();
+    let uniform = farthest_point_sample(&all, o.surface.min(n));
+    let rest: Vec<DVec3> = uniform.iter().map(|&i| all[i]).collect();
+    let m = rest.len();
+    let seeds = farthest_point_sample(&rest, o.seeds.min(m));
+    let k = if o.k == 0 { (m / 40).max(12) } else { o.k }.min(m);
     let per: Vec<Vec<DVec3>> = seeds
         .par_iter()
         .map(|&s| {
@@ -117,7 +126,7 @@ pub fn contract(seq: &Sequence, template: usize, o: &ContractOptions) -> Tracks 
             let mean_at = |f: usize| {
                 members
                     .iter()
-                    .map(|&i| v(seq.positions[f * n + i]))
+                    .map(|&i| v(seq.positions[f * n + uniform[i]]))
                     .sum::<DVec3>()
                     / m
             };

@@ -137,19 +137,6 @@ impl Weights {
         }
         x
     }
-    /// Elements influenced by each bone, with their weights.
-    fn lists(&self, bones: usize) -> Vec<Vec<(u32, f64)>> {
-        let mut l = vec![Vec::new(); bones];
-        for i in 0..self.len() {
-            for s in 0..self.k {
-                let w = self.w[i * self.k + s];
-                if w > 0.0 {
-                    l[self.bone[i * self.k + s] as usize].push((i as u32, w));
-                }
-            }
-        }
-        l
-    }
     /// The bone with the largest weight of element i.
     pub fn dominant(&self, i: usize) -> usize {
         (0..self.k)
@@ -274,23 +261,6 @@ pub fn rbf_weights(cand: &Candidates, k: usize) -> Weights {
     w
 }
 
-/// Descendants' elements (by dominant bone) per bone: the support used for a bone that
-/// has no weight of its own, so its transform still follows what hangs below it.
-fn subtree_elements(b: &Bones, w: &Weights) -> Vec<Vec<u32>> {
-    let mut own = vec![Vec::new(); b.len()];
-    for i in 0..w.len() {
-        own[w.dominant(i)].push(i as u32);
-    }
-    let mut sub = own.clone();
-    for j in (0..b.len()).rev() {
-        if let Some(p) = b.parents[j] {
-            let add = sub[j].clone();
-            sub[p].extend(add);
-        }
-    }
-    sub
-}
-
 /// Everything a per-frame solve needs that does not change across frames.
 pub struct Problem<'a> {
     /// The skeleton.
@@ -299,24 +269,83 @@ pub struct Problem<'a> {
     pub rest: &'a [DVec3],
     /// Current weights.
     pub weights: &'a Weights,
-    lists: Vec<Vec<(u32, f64)>>,
-    subtree: Vec<Vec<u32>>,
+    /// Euler-tour entry and exit of each bone: k is below j iff tin[j] <= tin[k] < tout[j].
+    tin: Vec<usize>,
+    tout: Vec<usize>,
+    /// Bones of each subtree.
+    sub_bones: Vec<Vec<usize>>,
+    /// Elements with any weight in each subtree.
+    sub_elems: Vec<Vec<u32>>,
 }
 
 impl<'a> Problem<'a> {
-    /// Prepares the per-bone element lists.
+    /// Prepares subtree membership and per-subtree element lists.
     pub fn new(bones: &'a Bones, rest: &'a [DVec3], weights: &'a Weights) -> Self {
+        let n = bones.len();
+        let mut children = vec![Vec::new(); n];
+        for (j, p) in bones.parents.iter().enumerate() {
+            if let Some(p) = p {
+                children[*p].push(j);
+            }
+        }
+        let (mut tin, mut tout) = (vec![0; n], vec![0; n]);
+        let mut clock = 0;
+        let mut stack: Vec<(usize, bool)> = (0..n)
+            .filter(|&j| bones.parents[j].is_none())
+            .map(|j| (j, false))
+            .collect();
+        while let Some((j, done)) = stack.pop() {
+            if done {
+                tout[j] = clock;
+                continue;
+            }
+            tin[j] = clock;
+            clock += 1;
+            stack.push((j, true));
+            for &c in children[j].iter().rev() {
+                stack.push((c, false));
+            }
+        }
+        let sub_bones: Vec<Vec<usize>> = (0..n)
+            .map(|j| {
+                (0..n)
+                    .filter(|&k| tin[j] <= tin[k] && tin[k] < tout[j])
+                    .collect()
+            })
+            .collect();
+        let mut sub_elems = vec![Vec::new(); n];
+        let mut mark = vec![usize::MAX; n];
+        for i in 0..weights.len() {
+            for s in 0..weights.k {
+                if weights.w[i * weights.k + s] <= 0.0 {
+                    continue;
+                }
+                let mut k = Some(weights.bone[i * weights.k + s] as usize);
+                while let Some(j) = k {
+                    if mark[j] == i {
+                        break; // this ancestor chain is already recorded for element i
+                    }
+                    mark[j] = i;
+                    sub_elems[j].push(i as u32);
+                    k = bones.parents[j];
+                }
+            }
+        }
         Problem {
             bones,
             rest,
             weights,
-            lists: weights.lists(bones.len()),
-            subtree: subtree_elements(bones, weights),
+            tin,
+            tout,
+            sub_bones,
+            sub_elems,
         }
     }
 
     /// Fits one frame's pose to `target` starting from `init`, with rotations pulled toward
-    /// `prior_local` by `smooth`.
+    /// `prior_local` by `smooth`. Block j moves bone j's whole subtree rigidly about bone
+    /// j's pivot (the root also translates), solved in closed form over every element the
+    /// subtree influences; parents are visited first.
     pub fn fit_frame(
         &self,
         target: &[[f32; 3]],
@@ -326,73 +355,82 @@ impl<'a> Problem<'a> {
         sweeps: usize,
     ) -> Pose {
         let b = self.bones;
+        let w = self.weights;
         let mut g = globals(b, init);
         let mut pred: Vec<DVec3> = (0..self.rest.len())
-            .map(|i| self.weights.skin(i, self.rest[i], &g))
+            .map(|i| w.skin(i, self.rest[i], &g))
             .collect();
         let prior = smooth.max(1e-9);
-        let mut src = Vec::new();
-        let mut dst = Vec::new();
-        let mut wts = Vec::new();
+        let (mut src, mut dst, mut wts) = (Vec::new(), Vec::new(), Vec::new());
+        let mut inside: Vec<(DVec3, f64)> = Vec::new();
         for _ in 0..sweeps.max(1) {
             for j in 0..b.len() {
-                let old = g[j];
-                let pivot = b.pivot(j);
-                let list = &self.lists[j];
-                let sw2: f64 = list.iter().map(|(_, w)| w * w).sum();
-                src.clear();
-                dst.clear();
-                wts.clear();
-                if sw2 > 1e-8 {
-                    for &(i, w) in list {
-                        let i = i as usize;
-                        let u = self.rest[i];
-                        let r = v(target[i]) - pred[i] + old.apply(u) * w;
-                        src.push(u);
-                        dst.push(r / w);
-                        wts.push(w * w);
+                let elems = &self.sub_elems[j];
+                let c = g[j].apply(b.pivot(j));
+                let want = match b.parents[j] {
+                    Some(p) => (g[p].r * prior_local[j]).normalize(),
+                    None => prior_local[j],
+                };
+                let q0 = (want * g[j].r.inverse()).normalize();
+                inside.clear();
+                for &i in elems {
+                    let i = i as usize;
+                    let mut x = DVec3::ZERO;
+                    let mut sw = 0.0;
+                    for s in 0..w.k {
+                        let wv = w.w[i * w.k + s];
+                        let k = w.bone[i * w.k + s] as usize;
+                        if wv > 0.0 && self.tin[j] <= self.tin[k] && self.tin[k] < self.tout[j] {
+                            x += g[k].apply(self.rest[i]) * wv;
+                            sw += wv;
+                        }
                     }
-                } else {
-                    // No weight of its own: follow the elements below it rigidly.
-                    for &i in &self.subtree[j] {
-                        src.push(self.rest[i as usize]);
-                        dst.push(v(target[i as usize]));
-                        wts.push(1.0);
-                    }
+                    inside.push((x, sw));
                 }
-                let new = match b.parents[j] {
-                    None => {
-                        if src.is_empty() {
-                            old
-                        } else {
-                            fit_rigid(&src, &dst, &wts, prior_local[j], prior)
+                // Residual model: v_i - out_i = R (inside_i - s_i c) + s_i c (+ s_i t at the root).
+                let m = if b.parents[j].is_some() {
+                    let mut h = DMat3::ZERO;
+                    let mut spread = 0.0;
+                    for (&i, &(x, sw)) in elems.iter().zip(&inside) {
+                        let i = i as usize;
+                        let a = x - c * sw;
+                        let bb = v(target[i]) - (pred[i] - x) - c * sw;
+                        h += outer(a, bb);
+                        spread += a.length_squared();
+                    }
+                    let r = rotation_from_covariance(h, q0, prior * spread.max(1e-300));
+                    Rigid::about(r, c)
+                } else {
+                    src.clear();
+                    dst.clear();
+                    wts.clear();
+                    for (&i, &(x, sw)) in elems.iter().zip(&inside) {
+                        if sw > 1e-9 {
+                            let i = i as usize;
+                            src.push((x - c * sw) / sw);
+                            dst.push((v(target[i]) - (pred[i] - x) - c * sw) / sw);
+                            wts.push(sw * sw);
                         }
                     }
-                    Some(p) => {
-                        let c = g[p].apply(pivot);
-                        let q0 = (g[p].r * prior_local[j]).normalize();
-                        let mut h = DMat3::ZERO;
-                        let mut spread = 0.0;
-                        for ((a, bb), w) in src.iter().zip(&dst).zip(&wts) {
-                            let a = *a - pivot;
-                            h += outer(a * *w, *bb - c);
-                            spread += w * a.length_squared();
-                        }
-                        let r = rotation_from_covariance(h, q0, prior * spread.max(1e-300));
+                    if src.is_empty() {
+                        Rigid::IDENTITY
+                    } else {
+                        let f = fit_rigid(&src, &dst, &wts, q0, prior);
+                        // x -> R (x - c) + c + t
                         Rigid {
-                            r,
-                            t: c - r * pivot,
+                            r: f.r,
+                            t: c - f.r * c + f.t,
                         }
                     }
                 };
-                if sw2 > 1e-8 {
-                    for &(i, w) in list {
-                        let i = i as usize;
-                        let u = self.rest[i];
-                        pred[i] += (new.apply(u) - old.apply(u)) * w;
-                    }
+                for &k in &self.sub_bones[j] {
+                    g[k] = m.mul(&g[k]);
                 }
-                g[j] = new;
+                for (&i, &(x, sw)) in elems.iter().zip(&inside) {
+                    // m is rigid and the subtree weights sum to sw: sum w m(G u) = R x + sw t.
+                    let i = i as usize;
+                    pred[i] += m.r * x + m.t * sw - x;
+                }
             }
         }
         pose_from_globals(b, &g)

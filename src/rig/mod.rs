@@ -12,6 +12,7 @@ pub mod math;
 pub mod merge;
 pub mod metrics;
 mod model;
+pub mod plot;
 pub mod skeleton;
 
 pub use model::{Rig, RIG_JSON};
@@ -451,3 +452,6 @@ pub fn compare_ground_truth(
     m.gt_moving_joints = Some(gt.moving_joints(1e-4));
     Ok(())
 }
+
+#[cfg(test)]
+mod tests;
