@@ -16,14 +16,14 @@ Examples:
   riggs synth --list"
 )]
 pub struct Args {
-    /// Creature to render (see --list).
-    #[arg(long, default_value = "jumpingjack")]
+    /// Creature to render: snake, jumpingjack, quadruped, robotarm or walker (see --list).
+    #[arg(long, value_name = "NAME", default_value = "jumpingjack")]
     pub creature: String,
     /// Train times: frames of the clip, evenly spaced from its start to its end.
-    #[arg(long, default_value_t = 60)]
+    #[arg(long, value_name = "N", default_value_t = 60)]
     pub frames: usize,
     /// Image width and height in pixels.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, value_name = "PX", default_value_t = 200)]
     pub size: u32,
     /// Train cameras per time (1 = monocular, as in D-NeRF).
     #[arg(long, default_value_t = 1)]
@@ -32,16 +32,16 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "white")]
     pub background: Bg,
     /// Seed of the camera path jitter.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, value_name = "S", default_value_t = 0)]
     pub seed: u64,
     /// Anti-aliasing: samples per pixel along each axis (1 = none).
     #[arg(long, default_value_t = 3)]
     pub samples: u32,
     /// BVH clip driving the walker.
-    #[arg(long, default_value = synth::DEFAULT_BVH)]
+    #[arg(long, value_name = "PATH", default_value = synth::DEFAULT_BVH)]
     pub bvh: PathBuf,
     /// Output dataset folder.
-    #[arg(long, required_unless_present = "list")]
+    #[arg(long, value_name = "DIR", required_unless_present = "list")]
     pub out: Option<PathBuf>,
     /// Print the creature zoo and exit.
     #[arg(long)]
@@ -51,9 +51,9 @@ pub struct Args {
 /// Background colours.
 #[derive(Clone, Copy, clap::ValueEnum)]
 pub enum Bg {
-    /// White.
+    /// RGB 1 where alpha is 0 (as in D-NeRF's white-background training).
     White,
-    /// Black.
+    /// RGB 0 where alpha is 0.
     Black,
 }
 

@@ -122,7 +122,9 @@ impl Bvh {
     pub fn pose(&self, t: usize) -> Pose {
         let t = t.min(self.frames.saturating_sub(1));
         let c = self.channel_count();
-        let row = &self.values[t * c..(t + 1) * c];
+        // A clip without frames (a bare skeleton) poses as its rest pose.
+        let zeros = vec![0.0; c];
+        let row = self.values.get(t * c..(t + 1) * c).unwrap_or(&zeros);
         let mut k = 0;
         let mut rotations = Vec::with_capacity(self.len());
         let mut translations = Vec::with_capacity(self.len());
@@ -541,6 +543,14 @@ Frame Time: 0.5
         assert!(e.contains("expected ROOT"), "{e}");
         let e = err("");
         assert!(e.contains("HIERARCHY"), "{e}");
+        let bare = parse(
+            &CHAIN
+                .replace("Frames: 3", "Frames: 0")
+                .replace("0 0 0 0 0 0 0 0\n1 2 3 90 0 0 0 0\n0 0 0 0 0 0 90 90\n", ""),
+            Path::new("bare.bvh"),
+        )
+        .unwrap();
+        assert_eq!(bare.world_positions(0), bare.rest_positions());
         let e = err(&CHAIN.replace("JOINT tip", "JOINT mid"));
         assert!(e.contains("used twice"), "{e}");
     }
