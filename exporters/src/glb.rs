@@ -191,9 +191,11 @@ pub fn write_glb(asset: &SkinnedAsset, opts: &ExportOptions) -> Result<Vec<u8>, 
     });
     let mut skinned_node = None;
     let mut skins = Vec::new();
+    // The skin is written even when only rigid splats use the joints, so DCC importers
+    // (Blender) still build an armature from it.
+    let ibm = b.mat4(&a.inverse_binds);
+    skins.push(json!({"joints": (0..nj).collect::<Vec<_>>(), "inverseBindMatrices": ibm, "skeleton": root}));
     if !skinned_prims.is_empty() {
-        let ibm = b.mat4(&a.inverse_binds);
-        skins.push(json!({"joints": (0..nj).collect::<Vec<_>>(), "inverseBindMatrices": ibm, "skeleton": root}));
         let mut mesh = Map::new();
         mesh.insert("name".into(), json!(format!("{}_mesh", a.name)));
         mesh.insert("primitives".into(), json!(skinned_prims));
