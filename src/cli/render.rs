@@ -1,6 +1,6 @@
 use anyhow::Context;
 use glam::Vec3;
-use riggs::render::{self, png::save_png, Params};
+use riggs::render::{self, bench as rbench, png::save_png, Params};
 use riggs::scene::Camera;
 use std::path::{Path, PathBuf};
 
@@ -138,5 +138,104 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             params.len()
         );
     }
+    Ok(())
+}
+
+/// Arguments of `riggs bench render`.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  riggs bench render\n  riggs bench render --sizes 400 --gaussians 50k --threads 2\n  riggs bench render --json > bench.jsonl"
+)]
+pub struct BenchArgs {
+    /// Square image sides, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "200,400,800")]
+    pub sizes: Vec<u32>,
+    /// Scene sizes, comma-separated; k and M suffixes allowed.
+    #[arg(long, value_delimiter = ',', default_value = "10k,50k,100k,1M", value_parser = parse_count)]
+    pub gaussians: Vec<usize>,
+    /// CPU thread counts, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub threads: Vec<usize>,
+    /// Timed repeats per row (median reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// SH degree of the scene (0..=3).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=3))]
+    pub sh_degree: u8,
+    /// Anisotropic Gaussians instead of isotropic ones.
+    #[arg(long)]
+    pub anisotropic: bool,
+    /// Print one JSON object per row instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_count(s: &str) -> Result<usize, String> {
+    let t = s.trim();
+    let (num, mul) = match t.chars().last() {
+        Some('k' | 'K') => (&t[..t.len() - 1], 1_000.0),
+        Some('m' | 'M') => (&t[..t.len() - 1], 1_000_000.0),
+        _ => (t, 1.0),
+    };
+    let v: f64 = num.parse().map_err(|e| format!("{s:?}: {e}"))?;
+    if !(v * mul >= 0.0 && v * mul <= 1e8) {
+        return Err(format!("{s:?}: want 0..100M Gaussians"));
+    }
+    Ok((v * mul).round() as usize)
+}
+
+/// Runs `riggs bench render`.
+pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        a.sizes.iter().all(|&s| (1..=8192).contains(&s)),
+        "--sizes must be in 1..=8192"
+    );
+    anyhow::ensure!(
+        a.threads.iter().all(|&t| (1..=1024).contains(&t)),
+        "--threads must be in 1..=1024"
+    );
+    let cfg = rbench::Config {
+        sizes: a.sizes,
+        gaussians: a.gaussians,
+        threads: a.threads,
+        repeats: a.repeats,
+        sh_degree: a.sh_degree,
+        anisotropic: a.anisotropic,
+    };
+    if !a.json {
+        println!(
+            "{:>9} {:>9} {:>7} {:>7} {:>10} {:>11} {:>10} {:>9} {:>8} {:>10}",
+            "size",
+            "gaussians",
+            "backend",
+            "threads",
+            "fwd ms",
+            "bwd ms",
+            "fwd+bwd",
+            "blend ms",
+            "peak MiB",
+            "blend/peak"
+        );
+    }
+    let print = |r: rbench::Row| {
+        if a.json {
+            println!("{}", serde_json::to_string(&r).unwrap_or_default());
+        } else {
+            println!(
+                "{:>9} {:>9} {:>7} {:>7} {:>10.2} {:>11.2} {:>10.2} {:>9.2} {:>8.0} {:>9.2}%",
+                format!("{}x{}", r.width, r.height),
+                r.gaussians,
+                r.backend,
+                r.threads,
+                r.forward_ms,
+                r.backward_ms,
+                r.forward_ms + r.backward_ms,
+                r.blend_ms,
+                r.peak_mib,
+                100.0 * r.peak_fraction
+            );
+        }
+    };
+    rbench::run_cpu(&cfg, print)?;
     Ok(())
 }

@@ -15,6 +15,7 @@
 //! - `alpha = min(0.99, opacity * exp(-power))`, skipped below 1/255; a pixel stops
 //!   when its transmittance would fall below 1e-4.
 
+pub mod bench;
 pub mod loss;
 pub mod png;
 mod project;

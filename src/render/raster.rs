@@ -9,7 +9,6 @@ use rayon::prelude::*;
 
 /// Tile side in pixels.
 pub const TILE: u32 = 16;
-const TP: usize = (TILE * TILE) as usize;
 
 /// Counts from the binning of one render.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -34,6 +33,8 @@ pub(crate) struct State<R> {
     pub final_t: Vec<R>,
     /// Per pixel, how many of its tile's entries were walked up to the last contributor.
     pub n_contrib: Vec<u32>,
+    /// Gaussian-pixel evaluations the forward blend loop made (for the benchmark).
+    pub blend_evals: u64,
 }
 
 impl<R> State<R> {
@@ -128,14 +129,16 @@ pub(crate) fn forward<R: Real>(
     let mut final_t = vec![R::c(1.0); npix];
     let mut n_contrib = vec![0u32; npix];
     let row = (TILE * w) as usize;
+    let mut blend_evals = 0;
     if npix > 0 {
-        rgb.par_chunks_mut(row)
+        blend_evals = rgb
+            .par_chunks_mut(row)
             .zip(alpha.par_chunks_mut(row))
             .zip(depth.par_chunks_mut(row))
             .zip(final_t.par_chunks_mut(row))
             .zip(n_contrib.par_chunks_mut(row))
             .enumerate()
-            .for_each(|(ty, ((((rgb, alpha), depth), final_t), n_contrib))| {
+            .map(|(ty, ((((rgb, alpha), depth), final_t), n_contrib))| {
                 let mut out = RowOut {
                     rgb,
                     alpha,
@@ -143,10 +146,11 @@ pub(crate) fn forward<R: Real>(
                     final_t,
                     n_contrib,
                 };
+                let mut evals = 0u64;
                 for tx in 0..tiles_x {
                     let t = (ty as u32 * tiles_x + tx) as usize;
                     let list = &entries[tile_start[t] as usize..tile_start[t + 1] as usize];
-                    forward_tile(
+                    evals += forward_tile(
                         &splats,
                         list,
                         tx * TILE,
@@ -157,7 +161,9 @@ pub(crate) fn forward<R: Real>(
                         &mut out,
                     );
                 }
-            });
+                evals
+            })
+            .sum();
     }
     RenderOutput {
         width: w,
@@ -174,6 +180,7 @@ pub(crate) fn forward<R: Real>(
             entries,
             final_t,
             n_contrib,
+            blend_evals,
         },
     }
 }
@@ -186,6 +193,22 @@ struct RowOut<'a, R> {
     n_contrib: &'a mut [u32],
 }
 
+/// 1 or 0 as a float, so masks stay in vector registers.
+#[inline(always)]
+fn mask<R: Real>(b: bool) -> R {
+    if b {
+        R::c(1.0)
+    } else {
+        R::c(0.0)
+    }
+}
+
+/// Lane masks of the columns `[lx0, lx1)` of a 16-pixel tile row.
+#[inline(always)]
+fn columns<R: Real>(lx0: usize, lx1: usize) -> [R; TILE as usize] {
+    std::array::from_fn(|lx| mask(lx >= lx0 && lx < lx1))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn forward_tile<R: Real>(
     splats: &[Splat<R>],
@@ -196,76 +219,89 @@ fn forward_tile<R: Real>(
     h: u32,
     bg: [R; 3],
     out: &mut RowOut<R>,
-) {
+) -> u64 {
+    const S: usize = TILE as usize;
     let tw = TILE.min(w - x0);
     let th = TILE.min(h - y0);
     let zero = R::c(0.0);
     let one = R::c(1.0);
     let half = R::c(0.5);
     let (amin, amax, tmin) = (R::c(ALPHA_MIN), R::c(ALPHA_MAX), R::c(T_MIN));
-    let mut t = [one; TP];
-    let mut col = [[zero; 3]; TP];
-    let mut dep = [zero; TP];
-    let mut last = [0u32; TP];
-    let mut alive = [false; TP];
+    // Structure-of-arrays pixel state with float masks: the 16-pixel row loop below
+    // is branch-free and the compiler vectorises it.
+    let mut t = [[one; S]; S];
+    let mut cr = [[zero; S]; S];
+    let mut cg = [[zero; S]; S];
+    let mut cb = [[zero; S]; S];
+    let mut dep = [[zero; S]; S];
+    let mut last = [[zero; S]; S];
+    let mut live = [[zero; S]; S];
     for ly in 0..th as usize {
         for lx in 0..tw as usize {
-            alive[ly * TILE as usize + lx] = true;
+            live[ly][lx] = one;
         }
     }
-    let total = (tw * th) as usize;
-    let mut done = 0usize;
+    let px: [R; S] = std::array::from_fn(|lx| R::c((x0 as usize + lx) as f64) + half);
+    let total = R::c((tw * th) as f64);
+    let mut killed = [zero; S];
+    let mut evals = [zero; S];
     for (j, &g) in list.iter().enumerate() {
         let s = &splats[g as usize];
         let (lx0, lx1, ly0, ly1) = clip(&s.rect, x0, y0, tw, th);
-        let [ca, cb, cc] = s.conic;
+        let cols = columns::<R>(lx0, lx1);
+        let [ca, cbx, cc] = s.conic;
+        let ha = half * ca;
+        let jj = R::c(j as f64 + 1.0);
         for ly in ly0..ly1 {
             let dy = s.xy[1] - (R::c((y0 as usize + ly) as f64) + half);
-            for lx in lx0..lx1 {
-                let p = ly * TILE as usize + lx;
-                if !alive[p] {
-                    continue;
-                }
-                let dx = s.xy[0] - (R::c((x0 as usize + lx) as f64) + half);
-                let power = half * (ca * dx * dx + cc * dy * dy) + cb * dx * dy;
-                if power < zero {
-                    continue;
-                }
-                let a = (s.opacity * (-power).exp()).min(amax);
-                if a < amin {
-                    continue;
-                }
-                let test_t = t[p] * (one - a);
-                if test_t < tmin {
-                    alive[p] = false;
-                    done += 1;
-                    continue;
-                }
-                let wgt = a * t[p];
-                for c in 0..3 {
-                    col[p][c] += wgt * s.color[c];
-                }
-                dep[p] += wgt * s.depth;
-                t[p] = test_t;
-                last[p] = j as u32 + 1;
+            let bdy = cbx * dy;
+            let cdy = half * cc * dy * dy;
+            for lx in 0..S {
+                let inside = cols[lx] * live[ly][lx];
+                let dx = s.xy[0] - px[lx];
+                let power = (ha * dx + bdy) * dx + cdy;
+                let raw = s.opacity * (-power).blend_exp();
+                let a = if raw < amax { raw } else { amax };
+                let ok = inside * mask::<R>(power >= zero) * mask::<R>(a >= amin);
+                let test_t = t[ly][lx] * (one - a);
+                let kill = ok * mask::<R>(test_t < tmin);
+                let take = ok - kill;
+                let wgt = take * a * t[ly][lx];
+                cr[ly][lx] += wgt * s.color[0];
+                cg[ly][lx] += wgt * s.color[1];
+                cb[ly][lx] += wgt * s.color[2];
+                dep[ly][lx] += wgt * s.depth;
+                t[ly][lx] = if take > zero { test_t } else { t[ly][lx] };
+                last[ly][lx] = if take > zero { jj } else { last[ly][lx] };
+                live[ly][lx] -= kill;
+                killed[lx] += kill;
+                evals[lx] += inside;
             }
         }
-        if done == total {
+        let mut done = zero;
+        for k in killed {
+            done += k;
+        }
+        if done >= total {
             break;
         }
     }
     for ly in 0..th as usize {
         for lx in 0..tw as usize {
-            let p = ly * TILE as usize + lx;
             let o = ly * w as usize + x0 as usize + lx;
-            let cov = one - t[p];
-            out.rgb[o] = std::array::from_fn(|c| col[p][c] + t[p] * bg[c]);
+            let cov = one - t[ly][lx];
+            out.rgb[o] = [
+                cr[ly][lx] + t[ly][lx] * bg[0],
+                cg[ly][lx] + t[ly][lx] * bg[1],
+                cb[ly][lx] + t[ly][lx] * bg[2],
+            ];
             out.alpha[o] = cov;
-            out.depth[o] = if cov > zero { dep[p] / cov } else { zero };
-            out.final_t[o] = t[p];
-            out.n_contrib[o] = last[p];
+            out.depth[o] = if cov > zero { dep[ly][lx] / cov } else { zero };
+            out.final_t[o] = t[ly][lx];
+            out.n_contrib[o] = last[ly][lx].to_f64() as u32;
         }
     }
+    evals.iter().map(|e| e.to_f64() as u64).sum()
 }
 
 /// Per-Gaussian 2D gradients from image gradients, walking each pixel back to front.
@@ -342,72 +378,88 @@ fn backward_tile<R: Real>(
     img: &Images<R>,
     grads: &mut [Grad2D<R>],
 ) {
+    const S: usize = TILE as usize;
     let tw = TILE.min(w - x0);
     let th = TILE.min(h - y0);
     let zero = R::c(0.0);
     let one = R::c(1.0);
     let half = R::c(0.5);
     let (amin, amax) = (R::c(ALPHA_MIN), R::c(ALPHA_MAX));
-    let mut t = [zero; TP];
-    let mut tfin = [zero; TP];
-    let mut acc = [bg; TP];
-    let mut dc = [[zero; 3]; TP];
-    let mut da = [zero; TP];
-    let mut last = [0u32; TP];
+    let mut t = [[zero; S]; S];
+    let mut tfin = [[zero; S]; S];
+    let mut acc = [[[bg[0]; S]; S], [[bg[1]; S]; S], [[bg[2]; S]; S]];
+    let mut dc = [[[zero; S]; S]; 3];
+    let mut da = [[zero; S]; S];
+    let mut last = [[zero; S]; S];
     let mut max_last = 0u32;
     for ly in 0..th as usize {
         for lx in 0..tw as usize {
-            let p = ly * TILE as usize + lx;
-            let o = ly * w as usize + x0 as usize + lx + y0 as usize * img.width as usize;
-            t[p] = img.final_t[o];
-            tfin[p] = img.final_t[o];
-            dc[p] = img.d_rgb[o];
-            da[p] = img.d_alpha[o];
-            last[p] = img.n_contrib[o];
-            max_last = max_last.max(last[p]);
+            let o = (y0 as usize + ly) * img.width as usize + x0 as usize + lx;
+            t[ly][lx] = img.final_t[o];
+            tfin[ly][lx] = img.final_t[o];
+            for c in 0..3 {
+                dc[c][ly][lx] = img.d_rgb[o][c];
+            }
+            da[ly][lx] = img.d_alpha[o];
+            last[ly][lx] = R::c(img.n_contrib[o] as f64);
+            max_last = max_last.max(img.n_contrib[o]);
         }
     }
+    let px: [R; S] = std::array::from_fn(|lx| R::c((x0 as usize + lx) as f64) + half);
     for j in (0..max_last as usize).rev() {
         let s = &splats[list[j] as usize];
         let (lx0, lx1, ly0, ly1) = clip(&s.rect, x0, y0, tw, th);
-        let [ca, cb, cc] = s.conic;
-        let mut g = [zero; 9];
+        let [ca, cbx, cc] = s.conic;
+        let ha = half * ca;
+        let ju = R::c(j as f64);
+        let cols = columns::<R>(lx0, lx1);
+        // Per-lane partial sums (strict float order forbids vectorising one running sum).
+        let mut lanes = [[zero; S]; 9];
         for ly in ly0..ly1 {
             let dy = s.xy[1] - (R::c((y0 as usize + ly) as f64) + half);
-            for lx in lx0..lx1 {
-                let p = ly * TILE as usize + lx;
-                if j as u32 >= last[p] {
-                    continue;
-                }
-                let dx = s.xy[0] - (R::c((x0 as usize + lx) as f64) + half);
-                let power = half * (ca * dx * dx + cc * dy * dy) + cb * dx * dy;
-                if power < zero {
-                    continue;
-                }
-                let gauss = (-power).exp();
+            let bdy = cbx * dy;
+            let cdy = half * cc * dy * dy;
+            for lx in 0..S {
+                let dx = s.xy[0] - px[lx];
+                let power = (ha * dx + bdy) * dx + cdy;
+                let gauss = (-power).blend_exp();
                 let raw = s.opacity * gauss;
-                let a = raw.min(amax);
-                if a < amin {
-                    continue;
-                }
-                let ti = t[p] / (one - a);
+                let a = if raw < amax { raw } else { amax };
+                let ok = cols[lx]
+                    * mask::<R>(ju < last[ly][lx])
+                    * mask::<R>(power >= zero)
+                    * mask::<R>(a >= amin)
+                    > zero;
+                let inv = one / (one - a);
+                let ti = t[ly][lx] * inv;
                 let wgt = a * ti;
-                let mut dl_da = da[p] * tfin[p] / (one - a);
+                let dl_da = da[ly][lx] * tfin[ly][lx] * inv
+                    + ti * ((s.color[0] - acc[0][ly][lx]) * dc[0][ly][lx]
+                        + (s.color[1] - acc[1][ly][lx]) * dc[1][ly][lx]
+                        + (s.color[2] - acc[2][ly][lx]) * dc[2][ly][lx]);
+                let wk = if ok { wgt } else { zero };
+                lanes[6][lx] += wk * dc[0][ly][lx];
+                lanes[7][lx] += wk * dc[1][ly][lx];
+                lanes[8][lx] += wk * dc[2][ly][lx];
                 for c in 0..3 {
-                    dl_da += ti * (s.color[c] - acc[p][c]) * dc[p][c];
-                    g[6 + c] += wgt * dc[p][c];
-                    acc[p][c] = a * s.color[c] + (one - a) * acc[p][c];
+                    let na = a * s.color[c] + (one - a) * acc[c][ly][lx];
+                    acc[c][ly][lx] = if ok { na } else { acc[c][ly][lx] };
                 }
-                t[p] = ti;
-                if raw <= amax {
-                    g[5] += gauss * dl_da;
-                    let dp = -a * dl_da;
-                    g[0] += dp * (ca * dx + cb * dy);
-                    g[1] += dp * (cb * dx + cc * dy);
-                    g[2] += dp * half * dx * dx;
-                    g[3] += dp * dx * dy;
-                    g[4] += dp * half * dy * dy;
-                }
+                t[ly][lx] = if ok { ti } else { t[ly][lx] };
+                let dl = if ok & (raw <= amax) { dl_da } else { zero };
+                lanes[5][lx] += gauss * dl;
+                let dp = -a * dl;
+                lanes[0][lx] += dp * (ca * dx + bdy);
+                lanes[1][lx] += dp * (cbx * dx + cc * dy);
+                lanes[2][lx] += dp * half * dx * dx;
+                lanes[3][lx] += dp * dx * dy;
+                lanes[4][lx] += dp * half * dy * dy;
+            }
+        }
+        let mut g = [zero; 9];
+        for k in 0..9 {
+            for lx in 0..S {
+                g[k] += lanes[k][lx];
             }
         }
         grads[j] = g;
