@@ -76,7 +76,8 @@ pub fn render(
             continue;
         }
         let area = edge(a.0, b.0, c.0);
-        if !(area.abs() > 1e-12) {
+        // Degenerate (or NaN) triangles cover nothing.
+        if area.is_nan() || area.abs() <= 1e-12 {
             continue;
         }
         let lo = a.0.min(b.0).min(c.0).floor().max(Vec2::ZERO);

@@ -362,13 +362,11 @@ pub fn walker_from(bvh: &Bvh) -> Result<Creature, SynthError> {
         .collect();
     let mean = roots.iter().copied().sum::<Vec3>() / n as f32;
     let mut b = Builder::default();
-    for j in 0..bvh.len() {
-        b.joint(&bvh.names[j], bvh.parents[j], Vec3::from(rest[j]) * scale);
-    }
     let mut ends: Vec<Vec<Vec3>> = vec![Vec::new(); bvh.len()];
-    for j in 0..bvh.len() {
-        if let Some(p) = bvh.parents[j] {
-            ends[p].push(Vec3::from(rest[j]) * scale);
+    for ((name, &parent), &r) in bvh.names.iter().zip(&bvh.parents).zip(&rest) {
+        b.joint(name, parent, Vec3::from(r) * scale);
+        if let Some(p) = parent {
+            ends[p].push(Vec3::from(r) * scale);
         }
     }
     for &(j, o) in &bvh.end_sites {
