@@ -17,6 +17,8 @@ pub struct Args {
 pub enum Bench {
     /// Export a synthetic splat asset to GLB and USDA (goal: 100k splats, 50 joints x 200 frames under 1 s on 2 cores).
     Export(ExportArgs),
+    /// Renderer forward and backward ms per frame over image and scene sizes and CPU threads.
+    Render(super::render::BenchArgs),
 }
 
 /// Arguments of `riggs bench export`.
@@ -40,6 +42,7 @@ pub struct ExportArgs {
 pub fn run(a: Args) -> anyhow::Result<()> {
     match a.what {
         Bench::Export(e) => export(e),
+        Bench::Render(r) => super::render::bench(r),
     }
 }
 

@@ -36,9 +36,9 @@ pub struct Row {
     pub height: u32,
     /// Gaussians in the scene.
     pub gaussians: usize,
-    /// "cpu" or "wgpu".
+    /// Backend: "cpu" (the only one so far).
     pub backend: &'static str,
-    /// CPU threads (0 for wgpu).
+    /// CPU threads.
     pub threads: usize,
     /// Forward pass, ms per frame.
     pub forward_ms: f64,

@@ -1,8 +1,7 @@
 //! Differentiable 3D Gaussian splatting: EWA projection, 16x16 tile binning, per-tile
 //! depth order, front-to-back compositing, and the exact backward pass.
 //!
-//! The CPU kernels are generic over [`Real`] (f32 for speed, f64 for gradient checks);
-//! the wgpu backend ([`gpu`]) runs the same blend forward and backward in WGSL.
+//! The CPU kernels are generic over [`Real`] (f32 for speed, f64 for gradient checks).
 //!
 //! Rules shared by every backend (so that they agree to float rounding):
 //! - camera space is D-NeRF/OpenGL (looks down -Z); pixel `(i, j)` has its centre at
@@ -45,9 +44,6 @@ pub enum RenderError {
     /// Parameter arrays, gradients or images have inconsistent sizes or values.
     #[error("render: {0}")]
     Invalid(String),
-    /// The GPU backend failed (no adapter, a buffer over the device's limits, a lost device).
-    #[error("render (wgpu): {0}")]
-    Gpu(String),
 }
 
 /// Log-scales: one per Gaussian (isotropic, the fast path) or three.
