@@ -6,6 +6,7 @@ mod eval;
 mod export;
 mod info;
 mod rig;
+mod run;
 mod reconstruct;
 mod render;
 mod sample;
@@ -40,6 +41,8 @@ pub enum Command {
     Reconstruct(reconstruct::Args),
     /// Print what an input holds: frames, cameras, elements, joints, clip length.
     Info(info::Args),
+    /// The whole product on a D-NeRF video: reconstruct -> rig -> export GLB + USD + metrics.
+    Run(run::Args),
     /// Fit a skeleton, skinning weights and per-frame poses to any deforming capture.
     Rig(rig::Args),
     /// Sample a skinned, animated glTF into a ground-truth sequence.
@@ -60,6 +63,7 @@ pub fn run(c: Command) -> anyhow::Result<()> {
         Command::Info(a) => info::run(a),
         Command::Reconstruct(a) => reconstruct::run(a),
         Command::Rig(a) => rig::run(a),
+        Command::Run(a) => run::run(a),
         Command::Sample(a) => sample::run(a),
         Command::Render(a) => render::run(a),
         Command::Synth(a) => synth::run(a),

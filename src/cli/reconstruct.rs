@@ -1,0 +1,197 @@
+use anyhow::Context;
+use riggs::io::dnerf;
+use riggs::recon::data::{factor_for, load_views, View};
+use riggs::recon::pipeline::{fit, FitOptions};
+use riggs::recon::train::{evaluate, TrainConfig, Trainer};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `riggs reconstruct`.
+#[derive(clap::Args, Clone)]
+#[command(
+    after_help = "Trains dynamic Gaussians driven by control nodes (RigGS stage 1) on a D-NeRF dataset.\nWrites DIR/checkpoint.bin (every --checkpoint-every iterations; --resume continues from it),\nDIR/recon.json (test PSNR/SSIM, training curve), DIR/gaussians.ply (canonical) and\nDIR/test_*.png (renders of test views beside the truth).\n\nExamples:\n  riggs reconstruct out/snake --out out/snake-recon --quick\n  riggs reconstruct ../shared/data/video/cesiumman --out out/cesium-recon --resume"
+)]
+pub struct Args {
+    /// D-NeRF dataset folder (transforms_train.json, ...; RGBA frames).
+    pub dataset: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The short preset (demos, quick looks) instead of the default.
+    #[arg(long)]
+    pub quick: bool,
+    /// Override the preset's iteration count.
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Downscale frames so their longer side is at most this (0: full size).
+    #[arg(long)]
+    pub max_side: Option<u32>,
+    /// Continue from DIR/checkpoint.bin when it exists.
+    #[arg(long)]
+    pub resume: bool,
+    /// Iterations between checkpoints.
+    #[arg(long, default_value_t = 500)]
+    pub checkpoint_every: usize,
+    /// Print the metrics as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What a reconstruction produced, for `riggs run`.
+pub struct Outcome {
+    /// The trained state.
+    pub trainer: Trainer,
+    /// The training views (their distinct times are the hand-off times).
+    pub train: Vec<View>,
+    /// Test views (test split, else val).
+    pub test: Vec<View>,
+    /// Node-driven test PSNR and SSIM.
+    pub psnr: f64,
+    /// SSIM.
+    pub ssim: f64,
+    /// Seconds of training (all runs of a resumed reconstruction).
+    pub seconds: f64,
+}
+
+/// Settings of a preset after the overrides.
+pub fn config(a: &Args) -> TrainConfig {
+    let mut c = if a.quick {
+        TrainConfig::quick()
+    } else {
+        TrainConfig::default()
+    };
+    if let Some(i) = a.iterations {
+        c.iterations = i;
+    }
+    c
+}
+
+/// Loads, trains, evaluates and writes the reconstruction's files.
+pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
+    anyhow::ensure!(a.iterations != Some(0), "--iterations must be at least 1");
+    let ds = dnerf::read(&a.dataset)
+        .with_context(|| format!("{}: cannot read the dataset", a.dataset.display()))?;
+    let max_side = a.max_side.unwrap_or(if a.quick { 100 } else { 200 });
+    let factor = factor_for(ds.width.max(ds.height), max_side);
+    let cfg = config(a);
+    let train = load_views(&ds, "train", factor, cfg.background, true)
+        .with_context(|| format!("{}: cannot load the training frames", a.dataset.display()))?;
+    let test_split = if ds.split("test").is_empty() {
+        "val"
+    } else {
+        "test"
+    };
+    let test = if ds.split(test_split).is_empty() {
+        Vec::new()
+    } else {
+        load_views(&ds, test_split, factor, cfg.background, false).with_context(|| {
+            format!(
+                "{}: cannot load the {test_split} frames",
+                a.dataset.display()
+            )
+        })?
+    };
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create", a.out.display()))?;
+    let opts = FitOptions {
+        checkpoint: Some(a.out.join("checkpoint.bin")),
+        checkpoint_every: a.checkpoint_every,
+        resume: a.resume,
+        ..FitOptions::default()
+    };
+    let trainer = fit(cfg.clone(), &train, &opts)
+        .with_context(|| format!("{}: reconstruction failed", a.dataset.display()))?;
+    let (psnr, ssim) = if test.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        evaluate(&trainer.model, &test, cfg.background)?
+    };
+    write_outputs(&a.out, &trainer, &test, psnr, ssim)?;
+    let seconds = trainer.seconds;
+    if !a.json {
+        eprintln!(
+            "{} iterations, {} Gaussians, {} nodes, {:.1} s ({:.0} ms/iteration at {}x{}); test PSNR {psnr:.2} dB, SSIM {ssim:.4}",
+            trainer.iteration,
+            trainer.model.gaussians.len(),
+            trainer.model.nodes.len(),
+            seconds,
+            1e3 * seconds / trainer.iteration.max(1) as f64,
+            train[0].camera.width,
+            train[0].camera.height,
+        );
+    }
+    Ok(Outcome {
+        trainer,
+        train,
+        test,
+        psnr,
+        ssim,
+        seconds,
+    })
+}
+
+fn write_outputs(
+    out: &Path,
+    tr: &Trainer,
+    test: &[View],
+    psnr: f64,
+    ssim: f64,
+) -> anyhow::Result<()> {
+    let bg = tr.config.background;
+    for (i, v) in test.iter().take(3).enumerate() {
+        let b = tr.model.motion(&[v.time]);
+        let r = riggs::render::forward(&tr.model.deformed_gaussians(&b.motions[0]), &v.camera, bg)?;
+        // Render and truth side by side.
+        let (w, h) = (v.camera.width as usize, v.camera.height as usize);
+        let mut both = Vec::with_capacity(2 * w * h);
+        for y in 0..h {
+            both.extend_from_slice(&r.rgb[y * w..(y + 1) * w]);
+            both.extend_from_slice(&v.rgb[y * w..(y + 1) * w]);
+        }
+        riggs::render::png::save_png(
+            &out.join(format!("test_{i}.png")),
+            2 * w as u32,
+            h as u32,
+            &both,
+            None,
+        )?;
+    }
+    riggs::io::gaussian_ply::write(&out.join("gaussians.ply"), &tr.model.canonical())?;
+    let json = serde_json::json!({
+        "psnr_nodes": finite(psnr),
+        "ssim_nodes": finite(ssim),
+        "seconds": tr.seconds,
+        "iterations": tr.iteration,
+        "gaussians": tr.model.gaussians.len(),
+        "nodes": tr.model.nodes.len(),
+        "config": tr.config,
+        "log": tr.log,
+    });
+    riggs::io::write_atomic(
+        &out.join("recon.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+/// JSON has no NaN: absent values are null.
+pub fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+/// Runs `riggs reconstruct`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let o = reconstruct(&a)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "psnr_nodes": finite(o.psnr),
+                "ssim_nodes": finite(o.ssim),
+                "seconds": o.seconds,
+                "iterations": o.trainer.iteration,
+                "gaussians": o.trainer.model.gaussians.len(),
+            })
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,179 @@
+use super::reconstruct::{self, finite};
+use anyhow::Context;
+use clap::Parser;
+use riggs::recon::data::View;
+use riggs::recon::model::Model;
+use riggs::render::{self, loss, Params};
+use riggs::rig::{compare_ground_truth, fit, plot, rig_bones, rig_motion, Rig, RigOptions};
+use std::path::PathBuf;
+
+/// Arguments of `riggs run`.
+#[derive(clap::Args)]
+#[command(
+    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> export. Writes OUT/recon (checkpoint, renders, recon.json),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
+)]
+pub struct Args {
+    /// D-NeRF dataset folder; a `gt/` folder beside the frames (as `riggs synth` writes) adds rig metrics.
+    pub dataset: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The short preset (demos) instead of the default.
+    #[arg(long)]
+    pub quick: bool,
+    /// Override the preset's iteration count.
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Downscale frames so their longer side is at most this (0: full size).
+    #[arg(long)]
+    pub max_side: Option<u32>,
+    /// Continue an interrupted reconstruction from OUT/recon/checkpoint.bin.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print the metrics as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The Gaussians posed by the rig at normalised time `t` (poses interpolated between frames).
+fn skinned(rig: &Rig, model: &Model, t: f32) -> Params<f32> {
+    let (bones, rest, w, poses) = rig_bones(rig);
+    let times = &rig.animation.times;
+    let t = t.clamp(times[0], times[times.len() - 1]);
+    let hi = times.partition_point(|&x| x < t).min(times.len() - 1);
+    let lo = hi.saturating_sub(1);
+    let pose = fit::interpolate(
+        &poses[lo],
+        &poses[hi],
+        times[lo] as f64,
+        times[hi] as f64,
+        t as f64,
+    );
+    let g = fit::globals(&bones, &pose);
+    let means = (0..rest.len())
+        .map(|i| w.skin(i, rest[i], &g).as_vec3().to_array())
+        .collect();
+    Params {
+        means,
+        ..model.gaussians.clone()
+    }
+}
+
+fn evaluate_skinned(
+    rig: &Rig,
+    model: &Model,
+    views: &[View],
+    bg: [f32; 3],
+) -> anyhow::Result<(f64, f64)> {
+    let (mut p, mut s) = (0.0, 0.0);
+    for v in views {
+        let out = render::forward(&skinned(rig, model, v.time), &v.camera, bg)?;
+        let (w, h) = (v.camera.width, v.camera.height);
+        p += loss::psnr(&out.rgb, &v.rgb, w, h)?.min(99.0);
+        s += loss::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
+    }
+    let n = views.len().max(1) as f64;
+    Ok((p / n, s / n))
+}
+
+/// Runs `riggs run`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let rec = reconstruct::reconstruct(&reconstruct::Args {
+        dataset: a.dataset.clone(),
+        out: a.out.join("recon"),
+        quick: a.quick,
+        iterations: a.iterations,
+        max_side: a.max_side,
+        resume: a.resume,
+        checkpoint_every: 500,
+        json: a.json,
+    })?;
+    let model = &rec.trainer.model;
+    // Hand-off: the distinct training times; deformed nodes are the skeleton candidates,
+    // the Gaussians the elements.
+    let mut times: Vec<f32> = rec.train.iter().map(|v| v.time).collect();
+    times.dedup();
+    let (seq, nodes) = model.trajectories(&times);
+    let res = rig_motion(
+        &seq,
+        Some(&nodes),
+        None,
+        Some(model.canonical()),
+        &RigOptions::default(),
+    )
+    .with_context(|| format!("{}: cannot rig the reconstruction", a.dataset.display()))?;
+    let mut rig = res.rig;
+    if let Some(g) = &mut rig.gaussians {
+        // Splats at the rig's rest pose, not the canonical space of the reconstruction.
+        g.positions = rig.rest_points.clone();
+    }
+    let mut metrics = res.metrics;
+    let gt_dir = a.dataset.join("gt");
+    let mut gt_note = None;
+    if gt_dir.is_dir() {
+        match riggs::io::ground_truth::read(&gt_dir) {
+            Ok(gt) if gt.sequence.frames() == times.len() => {
+                compare_ground_truth(&rig, &gt, Some(&res.nodes), &mut metrics)
+                    .with_context(|| format!("{}: ground truth", gt_dir.display()))?;
+            }
+            Ok(gt) => {
+                gt_note = Some(format!(
+                    "ground truth has {} frames, the training split {} times: no rig metrics",
+                    gt.sequence.frames(),
+                    times.len()
+                ))
+            }
+            Err(e) => gt_note = Some(format!("ground truth not readable ({e}): no rig metrics")),
+        }
+    }
+    if let Some(n) = &gt_note {
+        eprintln!("note: {n}");
+    }
+    let rig_dir = a.out.join("rig");
+    rig.save(&rig_dir)
+        .with_context(|| format!("{}: cannot write the rig", rig_dir.display()))?;
+    plot::write_pictures(&rig, &rig_dir)?;
+    let glb = a.out.join("asset.glb");
+    let usd = a.out.join("asset.usda");
+    let (r, g, u) = (
+        rig_dir.to_string_lossy().into_owned(),
+        glb.to_string_lossy().into_owned(),
+        usd.to_string_lossy().into_owned(),
+    );
+    let export = super::Cli::try_parse_from(["riggs", "export", &r, "--glb", &g, "--usd", &u])?;
+    super::run(export.command)?;
+    let bg = rec.trainer.config.background;
+    let (ps, ss) = if rec.test.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        evaluate_skinned(&rig, model, &rec.test, bg)?
+    };
+    let json = serde_json::json!({
+        "psnr_nodes": finite(rec.psnr),
+        "ssim_nodes": finite(rec.ssim),
+        "psnr_skinned": finite(ps),
+        "ssim_skinned": finite(ss),
+        "joints": rig.skeleton.len(),
+        "cd_j2j_pct": metrics.cd_j2j_pct,
+        "seconds": t0.elapsed().as_secs_f64(),
+        "reconstruction_seconds": rec.seconds,
+        "gaussians": model.gaussians.len(),
+        "rig": metrics,
+        "note": gt_note,
+    });
+    let text = serde_json::to_string_pretty(&json)?;
+    riggs::io::write_atomic(&a.out.join("metrics.json"), text.as_bytes())?;
+    if a.json {
+        println!("{}", serde_json::to_string(&json)?);
+    } else {
+        eprintln!(
+            "node-driven PSNR {:.2} dB, skinned PSNR {ps:.2} dB, {} joints, {:.1} s: {}",
+            rec.psnr,
+            rig.skeleton.len(),
+            t0.elapsed().as_secs_f64(),
+            glb.display()
+        );
+    }
+    Ok(())
+}
