@@ -260,9 +260,15 @@ fn read_matrix(v: Option<&Value>) -> Result<glam::Mat4, String> {
     if !(det.abs() > 1e-6) {
         return Err(format!("the rotation part is singular (determinant {det})"));
     }
-    if m[3] != [0.0, 0.0, 0.0, 1.0] {
+    // Tools that write these files leave rounding noise in the last row; accept it, keep it exact.
+    if m[3].iter().zip([0.0, 0.0, 0.0, 1.0]).any(|(a, b)| (a - b).abs() > 1e-5) {
         return Err("the last row is not (0, 0, 0, 1)".into());
     }
+    let mut mat = mat;
+    mat.x_axis.w = 0.0;
+    mat.y_axis.w = 0.0;
+    mat.z_axis.w = 0.0;
+    mat.w_axis.w = 1.0;
     Ok(mat)
 }
 

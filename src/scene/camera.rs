@@ -43,7 +43,13 @@ impl Camera {
     ) -> Self {
         // look_at_rh builds world-to-camera with the camera looking down -Z: exactly our convention.
         let w2c = glam::Mat4::look_at_rh(eye, target, up);
-        Self::from_fov_x(width, height, fov_x, w2c.inverse())
+        let mut c2w = w2c.inverse();
+        // The inverse leaves rounding noise in the last row; the convention wants it exact.
+        c2w.x_axis.w = 0.0;
+        c2w.y_axis.w = 0.0;
+        c2w.z_axis.w = 0.0;
+        c2w.w_axis.w = 1.0;
+        Self::from_fov_x(width, height, fov_x, c2w)
     }
     /// World-to-camera transform.
     pub fn world_to_cam(&self) -> glam::Mat4 {
