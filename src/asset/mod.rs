@@ -9,7 +9,12 @@
 //! root node (or on a common root added when the rig has several roots). Leaf bones get
 //! an end joint at their tip (zero weight) so DCC tools can draw them.
 
+pub mod detail;
+pub mod proxy;
+pub mod report;
+
 use crate::rig::Rig;
+pub use proxy::{Proxy, ProxyError, ProxyOptions};
 use riggs_exporters::{
     Channel, ChannelValues, Clip, Influences, Joint, ProxyMesh, SkinnedAsset, Splats, Trs,
 };
@@ -26,10 +31,23 @@ pub enum AssetError {
     /// No faces and no Gaussians: nothing to bind to the skin.
     #[error("rig has neither faces nor Gaussians: nothing to skin")]
     NothingToSkin,
+    /// The proxy mesh of a Gaussian rig could not be built.
+    #[error("proxy mesh: {0}")]
+    Proxy(#[from] ProxyError),
 }
 
-/// Converts `rig` into a skinned asset named `name` with one clip at the rig's frame times.
+/// Converts `rig` into a skinned asset named `name` with one clip at the rig's frame times
+/// (a Gaussian-only rig gets a proxy mesh with the default budget).
 pub fn from_rig(rig: &Rig, name: &str) -> Result<SkinnedAsset, AssetError> {
+    from_rig_with(rig, name, &ProxyOptions::default())
+}
+
+/// As [`from_rig`], with the proxy-mesh settings for Gaussian-only rigs.
+pub fn from_rig_with(
+    rig: &Rig,
+    name: &str,
+    proxy: &ProxyOptions,
+) -> Result<SkinnedAsset, AssetError> {
     let sk = &rig.skeleton;
     sk.validate()
         .map_err(|e| AssetError::Invalid(e.to_string()))?;
@@ -160,7 +178,7 @@ pub fn from_rig(rig: &Rig, name: &str) -> Result<SkinnedAsset, AssetError> {
             .collect(),
         weights: rig.weights.weights.clone(),
     };
-    let mesh = (!rig.faces.is_empty()).then(|| ProxyMesh {
+    let mut mesh = (!rig.faces.is_empty()).then(|| ProxyMesh {
         positions: rig.rest_points.clone(),
         indices: rig.faces.iter().flatten().copied().collect(),
         influences: influences.clone(),
@@ -206,6 +224,24 @@ pub fn from_rig(rig: &Rig, name: &str) -> Result<SkinnedAsset, AssetError> {
         }
         None => None,
     };
+    if let (None, Some(g)) = (&mesh, &rig.gaussians) {
+        let p = proxy::build(g, &rig.weights, proxy)?;
+        mesh = Some(ProxyMesh {
+            positions: p.positions,
+            indices: p.faces.iter().flatten().copied().collect(),
+            influences: Influences {
+                k: p.weights.k,
+                joints: p
+                    .weights
+                    .joints
+                    .iter()
+                    .map(|&j| (j as usize + off) as u16)
+                    .collect(),
+                weights: p.weights.weights,
+            },
+            morph_targets: Vec::new(),
+        });
+    }
     if mesh.is_none() && splats.is_none() {
         return Err(AssetError::NothingToSkin);
     }
@@ -403,7 +439,8 @@ mod tests {
         });
         let a = from_rig(&rig, "g").unwrap();
         let s = a.splats.as_ref().unwrap();
-        assert!(a.mesh.is_none());
+        let m = a.mesh.as_ref().expect("a Gaussian rig gets a proxy mesh");
+        assert!(!m.indices.is_empty() && m.influences.len() == m.positions.len());
         assert_eq!(s.rotations[0], [0.0, 0.0, 0.0, 1.0]);
         assert!((s.opacities[0] - 0.5).abs() < 1e-6 && (s.scales[0][0] - 0.02).abs() < 1e-6);
         let t = rig.animation.times[3];
