@@ -21,7 +21,7 @@
 //! frame to frame.
 
 use super::math::{
-    fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp, v, Rigid,
+    fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp, solve_dense, v, Rigid,
 };
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
@@ -155,11 +155,15 @@ pub struct FitOptions {
     pub iters: usize,
     /// Bone sweeps per frame per pose solve.
     pub sweeps: usize,
+    /// Levenberg-Marquardt iterations per frame after the sweeps.
+    pub gn_iters: usize,
     /// Strength of the temporal-smoothness prior on rotations (relative to the data term).
     pub smooth: f64,
     /// Ridge of the weight solve toward the RBF prior, as a distance in units of the
     /// scene diagonal (a weight change of 1 costs as much as this error in every frame).
     pub ridge: f64,
+    /// Start from hard (largest-RBF) weights instead of the soft RBF top-k.
+    pub hard_init: bool,
     /// Candidate bones per element beyond k.
     pub extra_candidates: usize,
 }
@@ -170,9 +174,11 @@ impl Default for FitOptions {
             k: 4,
             iters: 6,
             sweeps: 2,
+            gn_iters: 3,
             smooth: 1e-4,
             ridge: 1e-4,
             extra_candidates: 3,
+            hard_init: true,
         }
     }
 }
@@ -353,6 +359,7 @@ impl<'a> Problem<'a> {
         prior_local: &[DQuat],
         smooth: f64,
         sweeps: usize,
+        gn_iters: usize,
     ) -> Pose {
         let b = self.bones;
         let w = self.weights;
@@ -433,8 +440,189 @@ impl<'a> Problem<'a> {
                 }
             }
         }
+        self.gauss_newton(target, &mut g, &mut pred, gn_iters);
         pose_from_globals(b, &g)
     }
+
+    /// Squared error of predictions against a target.
+    fn sse(pred: &[DVec3], target: &[[f32; 3]]) -> f64 {
+        pred.iter()
+            .zip(target)
+            .map(|(p, t)| (*p - v(*t)).length_squared())
+            .sum()
+    }
+
+    /// Predictions of every element under world transforms g.
+    fn predict(&self, g: &[Rigid]) -> Vec<DVec3> {
+        (0..self.rest.len())
+            .map(|i| self.weights.skin(i, self.rest[i], g))
+            .collect()
+    }
+
+    /// Normal equations of the joint problem at g: unknowns are a world-frame rotation
+    /// vector per bone (applied about its current pivot to its whole subtree) and the root
+    /// translation. Returns (J^T J, J^T e) with e = prediction - target.
+    pub fn normal_equations(
+        &self,
+        target: &[[f32; 3]],
+        g: &[Rigid],
+        pred: &[DVec3],
+    ) -> (Vec<f64>, Vec<f64>) {
+        let b = self.bones;
+        let w = self.weights;
+        let nb = b.len();
+        let np = 3 * nb + 3;
+        let pivots: Vec<DVec3> = (0..nb).map(|j| g[j].apply(b.pivot(j))).collect();
+        let zero = || (vec![0.0; np * np], vec![0.0; np]);
+        let chunk = 256;
+        let n = self.rest.len();
+        let (jtj, jte) = (0..n.div_ceil(chunk))
+            .into_par_iter()
+            .fold(zero, |(mut jtj, mut jte), c| {
+                let mut ys: Vec<(usize, DVec3)> = Vec::new();
+                for i in c * chunk..((c + 1) * chunk).min(n) {
+                    ys.clear();
+                    for s in 0..w.k {
+                        let wv = w.w[i * w.k + s];
+                        if wv <= 0.0 {
+                            continue;
+                        }
+                        let x = g[w.bone[i * w.k + s] as usize].apply(self.rest[i]);
+                        let mut k = Some(w.bone[i * w.k + s] as usize);
+                        while let Some(a) = k {
+                            let y = (x - pivots[a]) * wv;
+                            match ys.iter_mut().find(|(bb, _)| *bb == a) {
+                                Some(e) => e.1 += y,
+                                None => ys.push((a, y)),
+                            }
+                            k = b.parents[a];
+                        }
+                    }
+                    let e = pred[i] - v(target[i]);
+                    // d pred / d omega_a = -[y_a]x, d pred / d t = I, so
+                    // J_a^T J_b = (y_a . y_b) I - y_b y_a^T, J_a^T J_t = [y_a]x, J_a^T e = y_a x e.
+                    let ot = 3 * nb;
+                    for r in 0..3 {
+                        jte[ot + r] += e[r];
+                        jtj[(ot + r) * np + ot + r] += 1.0;
+                    }
+                    for (x, &(a, ya)) in ys.iter().enumerate() {
+                        let oa = 3 * a;
+                        let ga = ya.cross(e);
+                        for r in 0..3 {
+                            jte[oa + r] += ga[r];
+                        }
+                        let sk = skew(ya);
+                        for r in 0..3 {
+                            for cc in 0..3 {
+                                let m = sk.col(cc)[r];
+                                jtj[(oa + r) * np + ot + cc] += m;
+                                jtj[(ot + cc) * np + oa + r] += m;
+                            }
+                        }
+                        for &(bb, yb) in &ys[x..] {
+                            let ob = 3 * bb;
+                            let d = ya.dot(yb);
+                            for r in 0..3 {
+                                for cc in 0..3 {
+                                    let m = if r == cc { d } else { 0.0 } - yb[r] * ya[cc];
+                                    jtj[(oa + r) * np + ob + cc] += m;
+                                    if bb != a {
+                                        jtj[(ob + cc) * np + oa + r] += m;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                (jtj, jte)
+            })
+            .reduce(zero, |(mut a, mut b2), (c, d)| {
+                a.iter_mut().zip(c).for_each(|(x, y)| *x += y);
+                b2.iter_mut().zip(d).for_each(|(x, y)| *x += y);
+                (a, b2)
+            });
+        (jtj, jte)
+    }
+
+    /// Applies a parameter step (rotation vectors per bone about their pivots, then the
+    /// root translation), leaves first so every pivot is taken before it moves.
+    pub fn apply_step(&self, g: &mut [Rigid], step: &[f64]) {
+        let b = self.bones;
+        let nb = b.len();
+        for a in (0..nb).rev() {
+            let om = DVec3::new(step[3 * a], step[3 * a + 1], step[3 * a + 2]);
+            if om == DVec3::ZERO {
+                continue;
+            }
+            let c = g[a].apply(b.pivot(a));
+            let m = Rigid::about(DQuat::from_scaled_axis(om), c);
+            for &k in &self.sub_bones[a] {
+                g[k] = m.mul(&g[k]);
+            }
+        }
+        let t = DVec3::new(step[3 * nb], step[3 * nb + 1], step[3 * nb + 2]);
+        for x in g.iter_mut() {
+            x.t += t;
+        }
+    }
+
+    /// Levenberg-Marquardt iterations on all rotations of the frame together.
+    fn gauss_newton(
+        &self,
+        target: &[[f32; 3]],
+        g: &mut Vec<Rigid>,
+        pred: &mut Vec<DVec3>,
+        iters: usize,
+    ) {
+        let np = 3 * self.bones.len() + 3;
+        let mut err = Self::sse(pred, target);
+        let mut lambda = 1e-6;
+        for _ in 0..iters {
+            let (jtj, jte) = self.normal_equations(target, g, pred);
+            let mut accepted = false;
+            for _ in 0..6 {
+                let mut a = jtj.clone();
+                let diag_max = (0..np)
+                    .map(|d| jtj[d * np + d])
+                    .fold(0.0f64, f64::max)
+                    .max(1e-300);
+                for d in 0..np {
+                    a[d * np + d] += lambda * jtj[d * np + d] + 1e-12 * diag_max;
+                }
+                let mut rhs: Vec<f64> = jte.iter().map(|x| -x).collect();
+                let Some(step) = solve_dense(&mut a, &mut rhs, np) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let mut g2 = g.clone();
+                self.apply_step(&mut g2, &step);
+                let p2 = self.predict(&g2);
+                let e2 = Self::sse(&p2, target);
+                if e2 < err {
+                    *g = g2;
+                    *pred = p2;
+                    err = e2;
+                    lambda = (lambda * 0.3).max(1e-9);
+                    accepted = true;
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !accepted {
+                break;
+            }
+        }
+    }
+}
+
+/// Cross-product matrix: skew(y) x = y x x.
+pub fn skew(y: DVec3) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(0.0, y.z, -y.y),
+        DVec3::new(-y.z, 0.0, y.x),
+        DVec3::new(y.y, -y.x, 0.0),
+    )
 }
 
 /// Rotation priors per frame: the normalised mean of the neighbouring frames' rotations
@@ -492,7 +680,7 @@ pub fn fit_poses(
         .par_iter()
         .zip(init.par_iter())
         .zip(priors.par_iter())
-        .map(|((tgt, p0), pr)| pb.fit_frame(tgt, p0, pr, o.smooth, o.sweeps))
+        .map(|((tgt, p0), pr)| pb.fit_frame(tgt, p0, pr, o.smooth, o.sweeps, o.gn_iters))
         .collect();
     hemisphere_continuity(&mut poses);
     poses
@@ -581,6 +769,22 @@ pub fn fit_weights(
     out
 }
 
+/// The same weights with `k` slots per element.
+fn widen(w: &Weights, k: usize) -> Weights {
+    let mut out = Weights {
+        k,
+        bone: vec![0; w.len() * k],
+        w: vec![0.0; w.len() * k],
+    };
+    for i in 0..w.len() {
+        for s in 0..w.k.min(k) {
+            out.bone[i * k + s] = w.bone[i * w.k + s];
+            out.w[i * k + s] = w.w[i * w.k + s];
+        }
+    }
+    out
+}
+
 /// The full alternating fit from RBF weights and rest poses.
 pub fn fit(
     b: &Bones,
@@ -590,7 +794,12 @@ pub fn fit(
     diag: f64,
 ) -> (Weights, Vec<Pose>) {
     let cand = candidates(b, rest, o.k + o.extra_candidates);
-    let mut w = rbf_weights(&cand, o.k);
+    // Start from hard assignments (the largest RBF): the first pose fit is then a set of
+    // clean rigid problems; the weight solves soften the boundaries afterwards.
+    let mut w = rbf_weights(&cand, if o.hard_init { 1 } else { o.k });
+    if w.k != o.k {
+        w = widen(&w, o.k);
+    }
     let mut poses = vec![Pose::identity(b.len()); targets.len()];
     for _ in 0..o.iters.max(1) {
         let pb = Problem::new(b, rest, &w);

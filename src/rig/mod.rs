@@ -264,7 +264,14 @@ pub fn rig_motion(
         );
         held_err += e * e;
         held_n += 1;
-        let fitted = pb.fit_frame(seq.frame(f), &ip, &ip.local, o.fit.smooth, o.fit.sweeps * 2);
+        let fitted = pb.fit_frame(
+            seq.frame(f),
+            &ip,
+            &ip.local,
+            o.fit.smooth,
+            o.fit.sweeps * 2,
+            o.fit.gn_iters,
+        );
         all[f] = Some(fitted);
     }
     let mut full: Vec<Pose> = all

@@ -79,3 +79,156 @@ fn two_bone_tube_is_fitted_to_float_precision() {
     eprintln!("two-bone rmse {e}");
     assert!(e < 1e-4, "rmse {e}");
 }
+
+#[test]
+fn gauss_newton_gradient_matches_finite_differences() {
+    let (b, pts, bone) = tube(3, 1.0, 0.15, 3, 6);
+    let poses = bending_poses(b.len(), 3, 0.6);
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 0.1);
+    let cand = fit::candidates(&b, &pts, 3);
+    let w = fit::rbf_weights(&cand, 3);
+    let pb = fit::Problem::new(&b, &pts, &w);
+    let g = globals(&b, &bending_poses(b.len(), 3, 0.2)[1]);
+    let target = seq.frame(2);
+    let sse = |g: &[super::math::Rigid]| -> f64 {
+        (0..pts.len())
+            .map(|i| (w.skin(i, pts[i], g) - super::math::v(target[i])).length_squared())
+            .sum()
+    };
+    let pred: Vec<DVec3> = (0..pts.len()).map(|i| w.skin(i, pts[i], &g)).collect();
+    let (_, jte) = pb.normal_equations(target, &g, &pred);
+    let np = jte.len();
+    let h = 1e-6;
+    for p in 0..np {
+        let mut step = vec![0.0; np];
+        step[p] = h;
+        let mut gp = g.clone();
+        pb.apply_step(&mut gp, &step);
+        step[p] = -h;
+        let mut gm = g.clone();
+        pb.apply_step(&mut gm, &step);
+        let fd = (sse(&gp) - sse(&gm)) / (2.0 * h) * 0.5;
+        assert!(
+            (fd - jte[p]).abs() < 1e-5 * (1.0 + fd.abs()),
+            "parameter {p}: finite difference {fd}, analytic {}",
+            jte[p]
+        );
+    }
+}
+
+fn tube_sequence(poses: &[Pose]) -> (Bones, Sequence) {
+    let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
+    let seq = skin_rigid(&b, &pts, &bone, poses, 1.0 / 24.0);
+    (b, seq)
+}
+
+#[test]
+fn static_capture_gives_one_root() {
+    let (_, seq) = tube_sequence(&vec![Pose::identity(3); 8]);
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    assert_eq!(
+        r.rig.skeleton.len(),
+        1,
+        "joints {:?}",
+        r.rig.skeleton.parents
+    );
+    assert!(r.metrics.rmse_pct < 1e-4);
+}
+
+#[test]
+fn rigid_body_gives_one_joint_and_exact_motion() {
+    let poses: Vec<Pose> = (0..10)
+        .map(|t| Pose {
+            local: vec![
+                DQuat::from_axis_angle(DVec3::Y, t as f64 * 0.35),
+                DQuat::IDENTITY,
+                DQuat::IDENTITY,
+            ],
+            tau: DVec3::new(t as f64 * 0.1, 0.0, 0.0),
+        })
+        .collect();
+    let (_, seq) = tube_sequence(&poses);
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    assert_eq!(r.rig.skeleton.len(), 1);
+    assert!(r.metrics.rmse_pct < 1e-3, "rmse {}", r.metrics.rmse_pct);
+}
+
+#[test]
+fn bending_tube_keeps_a_moving_joint_and_fits() {
+    let (_, seq) = tube_sequence(&bending_poses(3, 20, 0.8));
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    assert!(r.rig.skeleton.len() >= 2, "joints {}", r.rig.skeleton.len());
+    assert!(r.metrics.rmse_pct < 1.0, "rmse {}", r.metrics.rmse_pct);
+    assert!(r.metrics.rmse_heldout_pct.is_some());
+    assert_eq!(r.rig.animation.times, seq.times);
+}
+
+#[test]
+fn one_frame_rigs_without_held_out_frames() {
+    let (_, seq) = tube_sequence(&bending_poses(3, 1, 0.8));
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    assert_eq!(r.rig.animation.frames(), 1);
+    assert!(r.metrics.rmse_heldout_pct.is_none());
+    assert!(r.metrics.rmse_pct < 1e-3);
+}
+
+#[test]
+fn nan_input_is_a_clear_error() {
+    let (_, mut seq) = tube_sequence(&bending_poses(3, 4, 0.8));
+    seq.positions[2 * seq.n + 5][1] = f32::NAN;
+    let e = super::rig_motion(&seq, None, None, None, &super::RigOptions::default())
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(e.contains("element 5 at frame 2"), "{e}");
+}
+
+#[test]
+fn rig_round_trips_through_its_folder_and_bad_files_are_refused() {
+    let (_, seq) = tube_sequence(&bending_poses(3, 6, 0.8));
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    let dir = std::env::temp_dir().join(format!("riggs-rig-{}", std::process::id()));
+    r.rig.save(&dir).unwrap();
+    let back = super::Rig::load(&dir).unwrap();
+    assert_eq!(back, r.rig);
+    std::fs::write(dir.join("weights.f32"), [0u8; 7]).unwrap();
+    let e = super::Rig::load(&dir).unwrap_err().to_string();
+    assert!(e.contains("weights.f32") && e.contains("bytes"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sixty_joint_chain_error_does_not_grow_along_the_chain() {
+    let (b, pts, bone) = tube(60, 0.1, 0.02, 2, 6);
+    let poses = bending_poses(b.len(), 6, 0.15);
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 0.1);
+    let (w, p) = fit::fit(
+        &b,
+        &pts,
+        &frames_of(&seq),
+        &FitOptions {
+            iters: 2,
+            ..FitOptions::default()
+        },
+        6.0,
+    );
+    let e = fit::element_errors(&b, &pts, &w, &frames_of(&seq), &p);
+    let per_seg = pts.len() / 60;
+    let first: f64 = e[..10 * per_seg].iter().sum::<f64>() / (10 * per_seg) as f64;
+    let last: f64 = e[50 * per_seg..].iter().sum::<f64>() / (10 * per_seg) as f64;
+    let rms = |x: f64| (x / seq.frames() as f64).sqrt();
+    eprintln!("chain rms first {} last {}", rms(first), rms(last));
+    // Accumulated FK drift would make the far end worse than the near end.
+    assert!(
+        rms(last) <= 2.0 * rms(first) + 1e-5,
+        "first {} last {}",
+        rms(first),
+        rms(last)
+    );
+    assert!(
+        rms(first) < 1e-3 && rms(last) < 1e-3,
+        "first {} last {}",
+        rms(first),
+        rms(last)
+    );
+}
