@@ -34,7 +34,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let clip = gltf::pick_clip(&g.asset, a.clip.as_deref())
         .map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
-    let times = gltf::sample_times(clip, a.fps);
+    let times = gltf::sample_times(clip, a.fps)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
     let gt = gltf::to_ground_truth(&g.asset, clip, &times)
         .with_context(|| format!("{}: cannot sample", a.input.display()))?;
     ground_truth::write(&a.out, &gt)?;

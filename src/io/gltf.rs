@@ -18,6 +18,11 @@ use std::path::Path;
 
 /// Largest accepted file, so a bogus path cannot exhaust memory.
 const MAX_BYTES: u64 = 2 << 30;
+/// Most frames one clip is sampled into.
+pub const MAX_SAMPLED_FRAMES: usize = 1_000_000;
+/// Most f32 values (vertices, joint positions and matrices over all frames) one sampled
+/// ground truth may hold: 2 GiB, so a long clip of a big mesh is refused before allocating.
+const MAX_SAMPLED_VALUES: usize = 1 << 29;
 /// Sub-steps per key interval when resampling CUBICSPLINE channels.
 const CUBIC_SUBSTEPS: usize = 8;
 
@@ -135,24 +140,52 @@ impl<'a> Reader<'a> {
         Ok(count)
     }
 
+    /// The parent of every node, refusing a node with two parents or a cycle (the
+    /// walks up the hierarchy below would never end).
+    fn node_parents(&self) -> Result<Vec<Option<usize>>, IoError> {
+        let n_nodes = self.doc.nodes().len();
+        let mut parent = vec![None; n_nodes];
+        for n in self.doc.nodes() {
+            for c in n.children() {
+                if let Some(p) = parent[c.index()].replace(n.index()) {
+                    return Err(self.err(
+                        format!("nodes[{}].children", n.index()),
+                        format!("node {} is already a child of node {p}", c.index()),
+                    ));
+                }
+            }
+        }
+        for start in 0..n_nodes {
+            let (mut n, mut steps) = (start, 0);
+            while let Some(p) = parent[n] {
+                steps += 1;
+                if steps > n_nodes {
+                    return Err(
+                        self.err(format!("nodes[{start}]"), "the node hierarchy has a cycle")
+                    );
+                }
+                n = p;
+            }
+        }
+        Ok(parent)
+    }
+
     fn read(mut self) -> Result<GltfAsset, IoError> {
         let skin = self
             .doc
             .skins()
             .next()
             .ok_or_else(|| self.err("skins", "the file has no skin"))?;
-        let n_nodes = self.doc.nodes().len();
-        let mut node_parent = vec![None; n_nodes];
-        for n in self.doc.nodes() {
-            for c in n.children() {
-                node_parent[c.index()] = Some(n.index());
-            }
-        }
+        let node_parent = self.node_parents()?;
         let skin_nodes: Vec<usize> = skin.joints().map(|j| j.index()).collect();
+        let joints_place = format!("skins[{}].joints", skin.index());
         if skin_nodes.is_empty() {
+            return Err(self.err(joints_place, "the skin has no joints"));
+        }
+        if let Some(i) = (1..skin_nodes.len()).find(|&i| skin_nodes[..i].contains(&skin_nodes[i])) {
             return Err(self.err(
-                format!("skins[{}].joints", skin.index()),
-                "the skin has no joints",
+                joints_place,
+                format!("node {} is listed twice", skin_nodes[i]),
             ));
         }
         let is_joint = |n: usize| skin_nodes.contains(&n);
@@ -162,9 +195,6 @@ impl<'a> Reader<'a> {
             while let Some(p) = node_parent[n] {
                 d += 1;
                 n = p;
-                if d > n_nodes {
-                    break;
-                }
             }
             d
         };
@@ -261,6 +291,15 @@ impl<'a> Reader<'a> {
                             "contains NaN or infinite values",
                         ));
                     }
+                    // The rest pose is this matrix's inverse.
+                    let m =
+                        DMat4::from_cols_slice(&flat.iter().map(|&v| v as f64).collect::<Vec<_>>());
+                    if m.determinant() == 0.0 || !m.inverse().is_finite() {
+                        return Err(self.err(
+                            format!("skin.inverseBindMatrices[{s}]"),
+                            "is singular (has no inverse)",
+                        ));
+                    }
                     inverse_binds[asset_of_skin(s)].copy_from_slice(&flat);
                 }
             }
@@ -333,6 +372,11 @@ impl<'a> Reader<'a> {
                 if let Some(acc) = prim.indices() {
                     self.check_accessor(&acc, &format!("{place}.indices"))?;
                 }
+                for (t, target) in prim.morph_targets().enumerate() {
+                    if let Some(acc) = target.positions() {
+                        self.check_accessor(&acc, &format!("{place}.targets[{t}].POSITION"))?;
+                    }
+                }
                 let r = prim.reader(|b| self.buffers.get(b.index()).map(|v| v.as_slice()));
                 let base = mesh.positions.len() as u32;
                 let pos: Vec<[f32; 3]> = r
@@ -393,6 +437,12 @@ impl<'a> Reader<'a> {
                     .read_morph_targets()
                     .map(|(p, _, _)| p.map_or_else(|| vec![[0.0; 3]; n], |it| it.collect()))
                     .collect();
+                if let Some(t) = targets.iter().position(|t| t.len() != n) {
+                    return Err(self.err(
+                        format!("{place}.targets[{t}].POSITION"),
+                        format!("{} offsets for {n} vertices", targets[t].len()),
+                    ));
+                }
                 if mesh.positions.is_empty() {
                     mesh.morph_targets = vec![Vec::new(); targets.len()];
                     default_targets = Some(targets.len());
@@ -404,7 +454,7 @@ impl<'a> Reader<'a> {
                     ));
                 }
                 for (acc, t) in mesh.morph_targets.iter_mut().zip(targets) {
-                    acc.extend(t.into_iter().take(n));
+                    acc.extend(t);
                 }
                 for inf in &mut infl {
                     // Merge duplicate joints, then renormalise.
@@ -452,6 +502,41 @@ impl<'a> Reader<'a> {
         }
         mesh.influences = inf;
         Ok(mesh)
+    }
+
+    /// One channel's outputs (`W` floats per value) as LINEAR keys, after checking that
+    /// there is one value per key time (three for CUBICSPLINE: in-tangent, value, out-tangent).
+    fn linear_keys<const W: usize>(
+        &self,
+        place: &str,
+        times: &[f32],
+        interp: Interpolation,
+        flat: &[[f32; W]],
+    ) -> Result<(Vec<f32>, Vec<[f32; W]>), IoError> {
+        let per_key = if interp == Interpolation::CubicSpline {
+            3
+        } else {
+            1
+        };
+        if flat.len() != times.len() * per_key {
+            return Err(self.err(
+                place,
+                format!(
+                    "{} values for {} key times ({interp:?} needs {per_key} per key)",
+                    flat.len(),
+                    times.len()
+                ),
+            ));
+        }
+        let keys: Vec<[f32; W]> = flat
+            .iter()
+            .skip(per_key / 2)
+            .step_by(per_key)
+            .copied()
+            .collect();
+        Ok(to_linear(times, &keys, interp, &flat.concat(), W, |s| {
+            std::array::from_fn(|c| s[c])
+        }))
     }
 
     fn read_clip(
@@ -529,19 +614,11 @@ impl<'a> Reader<'a> {
                 .find(|(j, _)| j + shift == joint)
                 .map(|(_, m)| *m)
                 .filter(|m| *m != DMat4::IDENTITY);
+            let out_place = format!("{place}.sampler.output");
             let values = match outputs {
                 ReadOutputs::Translations(it) => {
                     let flat: Vec<[f32; 3]> = it.collect();
-                    let keys: Vec<[f32; 3]> = (0..n_in)
-                        .map(|i| {
-                            flat.get(i * per_key + per_key / 2)
-                                .copied()
-                                .unwrap_or([0.0; 3])
-                        })
-                        .collect();
-                    let (t, mut v) = to_linear(&times, &keys, interp, &flat.concat(), 3, |s| {
-                        [s[0], s[1], s[2]]
-                    });
+                    let (t, mut v) = self.linear_keys(&out_place, &times, interp, &flat)?;
                     if let Some(m) = fold_m {
                         v.iter_mut().for_each(|p| {
                             *p = m
@@ -554,24 +631,12 @@ impl<'a> Reader<'a> {
                 }
                 ReadOutputs::Rotations(it) => {
                     let flat: Vec<[f32; 4]> = it.into_f32().collect();
-                    let keys: Vec<[f32; 4]> = (0..n_in)
-                        .map(|i| {
-                            flat.get(i * per_key + per_key / 2)
-                                .copied()
-                                .unwrap_or([0.0, 0.0, 0.0, 1.0])
-                        })
-                        .collect();
-                    let (t, mut v) = to_linear(&times, &keys, interp, &flat.concat(), 4, |s| {
-                        [s[0], s[1], s[2], s[3]]
-                    });
+                    let (t, mut v) = self.linear_keys(&out_place, &times, interp, &flat)?;
                     for q in v.iter_mut() {
                         let mut dq =
                             DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64);
                         if !(dq.length() > 1e-6) {
-                            return Err(self.err(
-                                format!("{place}.sampler.output"),
-                                "a rotation key is zero or NaN",
-                            ));
+                            return Err(self.err(&out_place, "a rotation key is zero or NaN"));
                         }
                         dq = dq.normalize();
                         if let Some(m) = fold_m {
@@ -583,16 +648,7 @@ impl<'a> Reader<'a> {
                 }
                 ReadOutputs::Scales(it) => {
                     let flat: Vec<[f32; 3]> = it.collect();
-                    let keys: Vec<[f32; 3]> = (0..n_in)
-                        .map(|i| {
-                            flat.get(i * per_key + per_key / 2)
-                                .copied()
-                                .unwrap_or([1.0; 3])
-                        })
-                        .collect();
-                    let (t, mut v) = to_linear(&times, &keys, interp, &flat.concat(), 3, |s| {
-                        [s[0], s[1], s[2]]
-                    });
+                    let (t, mut v) = self.linear_keys(&out_place, &times, interp, &flat)?;
                     if let Some(m) = fold_m {
                         let s = m.x_axis.truncate().length() as f32;
                         v.iter_mut()
@@ -602,12 +658,6 @@ impl<'a> Reader<'a> {
                 }
                 ReadOutputs::MorphTargetWeights(_) => continue,
             };
-            if values.1.len() != values.0.len() {
-                return Err(self.err(
-                    format!("{place}.sampler.output"),
-                    "output count does not match the input count",
-                ));
-            }
             if interp != Interpolation::Linear {
                 self.notes
                     .push(format!("{place}: {interp:?} resampled to LINEAR keys"));
@@ -718,13 +768,31 @@ fn dedupe_names(joints: &mut [Joint]) {
     }
 }
 
-/// Frame times at `fps` from the clip's first key to its last.
-pub fn sample_times(clip: &Clip, fps: f32) -> Vec<f32> {
+/// Number of frames at `fps` from the clip's first key to its last (1 for a clip
+/// without keys), computed without sampling so absurd clip lengths stay cheap to report.
+pub fn frame_count(clip: &Clip, fps: f32) -> usize {
     let Some((a, b)) = clip.range() else {
-        return vec![0.0];
+        return 1;
     };
-    let n = ((b - a) * fps + 1e-4).floor() as usize + 1;
-    (0..n).map(|i| a + i as f32 / fps).collect()
+    // The float-to-int cast saturates, so a huge clip gives usize::MAX, not a wrap.
+    ((b as f64 - a as f64) * fps as f64 + 1e-4).floor() as usize + 1
+}
+
+/// Frame times at `fps` from the clip's first key to its last; refuses a rate that is
+/// not a positive number and more than [`MAX_SAMPLED_FRAMES`] frames.
+pub fn sample_times(clip: &Clip, fps: f32) -> Result<Vec<f32>, String> {
+    if !(fps.is_finite() && fps > 0.0) {
+        return Err(format!("{fps} frames per second is not a positive number"));
+    }
+    let n = frame_count(clip, fps);
+    if n > MAX_SAMPLED_FRAMES {
+        return Err(format!(
+            "clip {:?} at {fps} frames per second is {n} frames, more than the {MAX_SAMPLED_FRAMES} accepted",
+            clip.name
+        ));
+    }
+    let a = clip.range().map_or(0.0, |r| r.0);
+    Ok((0..n).map(|i| a + i as f32 / fps).collect())
 }
 
 /// Samples one clip of a skinned asset at `times` into a ground-truth sequence: skinned
@@ -738,6 +806,15 @@ pub fn to_ground_truth(
         .mesh
         .as_ref()
         .ok_or_else(|| crate::scene::SceneError::Invalid("the asset has no mesh".into()))?;
+    let per_frame_values = 3 * mesh.positions.len() + 19 * asset.joints.len();
+    if times.len().saturating_mul(per_frame_values) > MAX_SAMPLED_VALUES {
+        return Err(crate::scene::SceneError::Invalid(format!(
+            "{} frames of {} vertices and {} joints is more than the {MAX_SAMPLED_VALUES} values accepted: lower the frame rate or pick a shorter clip",
+            times.len(),
+            mesh.positions.len(),
+            asset.joints.len()
+        )));
+    }
     let rest_world: Vec<DMat4> = asset
         .inverse_binds
         .iter()
@@ -859,8 +936,9 @@ mod tests {
             let clip = &a.asset.clips[0];
             let (t0, t1) = clip.range().unwrap();
             assert!(((t1 - t0) - secs).abs() < 1e-3, "{name}: {t0}..{t1}");
-            let times = sample_times(clip, 24.0);
+            let times = sample_times(clip, 24.0).unwrap();
             assert_eq!(times.len(), frames, "{name}");
+            assert_eq!(frame_count(clip, 24.0), frames, "{name}");
             let gt = to_ground_truth(&a.asset, clip, &times).unwrap();
             gt.skeleton.validate().unwrap();
             gt.weights.validate(joints).unwrap();

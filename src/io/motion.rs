@@ -49,7 +49,8 @@ pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
                 let a = gltf::read(path)?;
                 let clip = gltf::pick_clip(&a.asset, opt.clip.as_deref())
                     .map_err(|p| IoError::format(path, "animations", p))?;
-                let times = gltf::sample_times(clip, opt.fps);
+                let times = gltf::sample_times(clip, opt.fps)
+                    .map_err(|p| IoError::format(path, "animations", p))?;
                 let gt = gltf::to_ground_truth(&a.asset, clip, &times)
                     .map_err(|e| IoError::format(path, "skin", e.to_string()))?;
                 Ok(Motion {
@@ -94,10 +95,7 @@ pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
     }
     let plys = mesh_seq::natural_files(path, &["ply"])?;
     if let Some(first) = plys.first() {
-        let is_gaussian = super::ply::read(first)?
-            .iter()
-            .any(|e| e.name == "vertex" && e.col("f_dc_0").is_some());
-        if is_gaussian {
+        if gaussian_ply::is_gaussian(first)? {
             let (g, sequence) = gaussian_ply::read_sequence(path, opt.fps)?;
             return Ok(Motion {
                 sequence,
