@@ -184,7 +184,10 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<Vec<Element>, IoError> {
                 ),
             ));
         }
-        e.values.reserve(e.count * e.props.len());
+        // Every value takes at least one byte of the body, so a count the body cannot
+        // hold reserves no more than the body's size.
+        e.values
+            .reserve((e.count * e.props.len()).min(data.len().saturating_sub(pos)));
         for item in 0..e.count {
             let place = || format!("{} {item}", e.name);
             let mut list_done = false;
@@ -219,8 +222,11 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<Vec<Element>, IoError> {
                                 read_bin(data, &mut pos, it, format)
                             };
                             let v = v.ok_or_else(|| err(place(), "file ends early".into()))?;
-                            if v < 0.0 {
-                                return Err(err(place(), format!("negative index {v}")));
+                            if !(v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64) {
+                                return Err(err(
+                                    place(),
+                                    format!("index {v} is not a whole number in 0..2^32"),
+                                ));
                             }
                             list.push(v as u32);
                         }
@@ -333,6 +339,9 @@ mod tests {
             (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nend_header\n\0\0\0\0", "ends early"),
             (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\nabc\n", "non-numeric"),
             (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty quux x\nend_header\n", "unknown property type"),
+            (b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 nan 1\n", "not a whole number"),
+            (b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 1.5 1\n", "not a whole number"),
+            (b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 -1 1\n", "not a whole number"),
         ] {
             let e = parse(Path::new("f.ply"), bytes).unwrap_err().to_string();
             assert!(e.contains("f.ply") && e.contains(needle), "{e}");
