@@ -67,7 +67,7 @@ fn describe(p: &Path) -> anyhow::Result<Value> {
                         let (t0, t1) = c.range().unwrap_or((0.0, 0.0));
                         let keys = c.channels.iter().map(|ch| ch.times.len()).max().unwrap_or(0);
                         json!({"name": c.name, "seconds": t1 - t0, "start": t0, "keys": keys, "channels": c.channels.len(),
-                               "frames_at_24fps": gltf::sample_times(c, 24.0).len()})
+                               "frames_at_24fps": gltf::frame_count(c, 24.0)})
                     })
                     .collect();
                 let skel = crate::cli::skeleton_of(a);
@@ -131,12 +131,24 @@ fn describe(p: &Path) -> anyhow::Result<Value> {
     if !out.is_empty() {
         return Ok(Value::Object(out));
     }
-    let plys = mesh_seq::natural_files(p, &["ply"])?;
-    if plys.first().is_some_and(|f| gaussian_ply::read(f).is_ok()) {
-        let (g, s) = gaussian_ply::read_sequence(p, 24.0)?;
+    if p.join(riggs::rig::RIG_JSON).is_file() {
+        let r = riggs::rig::Rig::load(p)?;
+        let t = &r.animation.times;
         return Ok(
-            json!({"kind": "gaussian_sequence", "frames": s.frames(), "elements": g.len(), "sh_degree": g.sh_degree}),
+            json!({"kind": "rig", "joints": r.skeleton.len(), "max_depth": r.skeleton.max_depth(),
+                  "elements": r.rest_points.len(), "triangles": r.faces.len(), "gaussians": r.gaussians.is_some(),
+                  "influences": r.weights.k, "frames": t.len(), "rest_frame": r.rest_frame,
+                  "seconds": t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0)}),
         );
+    }
+    let plys = mesh_seq::natural_files(p, &["ply"])?;
+    if let Some(first) = plys.first() {
+        if gaussian_ply::is_gaussian(first)? {
+            let (g, s) = gaussian_ply::read_sequence(p, 24.0)?;
+            return Ok(
+                json!({"kind": "gaussian_sequence", "frames": s.frames(), "elements": g.len(), "sh_degree": g.sh_degree}),
+            );
+        }
     }
     let s = mesh_seq::read(p, 24.0)?;
     Ok(

@@ -6,6 +6,14 @@ use super::{mesh_seq::natural_files, ply, IoError};
 use crate::scene::{Gaussians, Scales, Sequence};
 use std::path::Path;
 
+/// True when the PLY file's vertex element has the 3DGS colour property `f_dc_0`, so a
+/// folder of PLY frames is read as Gaussians rather than as mesh frames.
+pub fn is_gaussian(path: &Path) -> Result<bool, IoError> {
+    Ok(ply::read(path)?
+        .iter()
+        .any(|e| e.name == "vertex" && e.col("f_dc_0").is_some()))
+}
+
 /// Reads one Gaussian PLY. Scales that are equal on all three axes load as isotropic.
 pub fn read(path: &Path) -> Result<Gaussians, IoError> {
     let elems = ply::read(path)?;
