@@ -204,7 +204,7 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
     };
     if !a.json {
         println!(
-            "{:>9} {:>9} {:>7} {:>7} {:>10} {:>11} {:>10} {:>9} {:>8} {:>10}",
+            "{:>9} {:>9} {:>7} {:>7} {:>10} {:>11} {:>10} {:>8} {:>8} {:>9} {:>8} {:>10}",
             "size",
             "gaussians",
             "backend",
@@ -212,6 +212,8 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
             "fwd ms",
             "bwd ms",
             "fwd+bwd",
+            "proj ms",
+            "bin ms",
             "blend ms",
             "peak MiB",
             "blend/peak"
@@ -222,7 +224,7 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
             println!("{}", serde_json::to_string(&r).unwrap_or_default());
         } else {
             println!(
-                "{:>9} {:>9} {:>7} {:>7} {:>10.2} {:>11.2} {:>10.2} {:>9.2} {:>8.0} {:>9.2}%",
+                "{:>9} {:>9} {:>7} {:>7} {:>10.2} {:>11.2} {:>10.2} {:>8.2} {:>8.2} {:>9.2} {:>8.0} {:>9.2}%",
                 format!("{}x{}", r.width, r.height),
                 r.gaussians,
                 r.backend,
@@ -230,6 +232,8 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
                 r.forward_ms,
                 r.backward_ms,
                 r.forward_ms + r.backward_ms,
+                r.project_ms,
+                r.bin_ms,
                 r.blend_ms,
                 r.peak_mib,
                 100.0 * r.peak_fraction

@@ -46,6 +46,10 @@ pub struct Row {
     pub backward_ms: f64,
     /// Peak resident memory of the process during the row, MiB.
     pub peak_mib: f64,
+    /// Projection of every Gaussian, ms per frame.
+    pub project_ms: f64,
+    /// Depth sort and tile binning, ms per frame.
+    pub bin_ms: f64,
     /// Blend loop alone (forward, after projection and binning), ms per frame.
     pub blend_ms: f64,
     /// Gaussian-pixel evaluations of the forward blend loop.
@@ -181,6 +185,8 @@ pub fn run_cpu(cfg: &Config, mut row: impl FnMut(Row)) -> Result<(), RenderError
                     forward_ms: r.forward_ms,
                     backward_ms: r.backward_ms,
                     peak_mib: peak_mib(),
+                    project_ms: r.project_ms,
+                    bin_ms: r.bin_ms,
                     blend_ms: r.blend_ms,
                     blend_evals: r.evals,
                     peak_fraction: gflops / machine_peak_flops(threads),
@@ -194,6 +200,8 @@ pub fn run_cpu(cfg: &Config, mut row: impl FnMut(Row)) -> Result<(), RenderError
 struct Timing {
     forward_ms: f64,
     backward_ms: f64,
+    project_ms: f64,
+    bin_ms: f64,
     blend_ms: f64,
     evals: u64,
 }
@@ -207,6 +215,7 @@ fn time_cpu(params: &Params<f32>, cam: &Camera, repeats: usize) -> Result<Timing
     backward(params, cam, &out, &d_rgb, &d_alpha)?;
     let view = project::View::new(cam);
     let (mut f, mut b, mut blend) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut proj, mut bins) = (Vec::new(), Vec::new());
     let mut evals = 0;
     for _ in 0..repeats {
         let t0 = Instant::now();
@@ -216,10 +225,13 @@ fn time_cpu(params: &Params<f32>, cam: &Camera, repeats: usize) -> Result<Timing
         backward(params, cam, &out, &d_rgb, &d_alpha)?;
         b.push(t0.elapsed().as_secs_f64() * 1e3);
         // The blend loop alone: the same splats, binned and blended, minus the binning.
+        let t0 = Instant::now();
         let splats = project::project_all(params, &view);
+        proj.push(t0.elapsed().as_secs_f64() * 1e3);
         let t0 = Instant::now();
         raster::bin(&splats, cam.width, cam.height);
         let bin_ms = t0.elapsed().as_secs_f64() * 1e3;
+        bins.push(bin_ms);
         let t0 = Instant::now();
         let o = raster::forward(&view, splats, bg);
         blend.push((t0.elapsed().as_secs_f64() * 1e3 - bin_ms).max(1e-6));
@@ -228,6 +240,8 @@ fn time_cpu(params: &Params<f32>, cam: &Camera, repeats: usize) -> Result<Timing
     Ok(Timing {
         forward_ms: median(f),
         backward_ms: median(b),
+        project_ms: median(proj),
+        bin_ms: median(bins),
         blend_ms: median(blend),
         evals,
     })

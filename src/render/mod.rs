@@ -15,6 +15,8 @@
 //!   when its transmittance would fall below 1e-4.
 
 pub mod bench;
+mod fast;
+pub mod gpu;
 pub mod loss;
 pub mod png;
 mod project;
@@ -229,6 +231,20 @@ pub fn backward<R: Real>(
     d_rgb: &[[R; 3]],
     d_alpha: &[R],
 ) -> Result<Grads<R>, RenderError> {
+    check_backward(params, camera, out, d_rgb, d_alpha)?;
+    let view = project::View::new(camera);
+    let d2 = raster::backward(&view, out, d_rgb, d_alpha);
+    Ok(project::backward_all(params, &view, &d2))
+}
+
+/// Checks that the inputs of a backward pass agree with each other and with `out`.
+pub(crate) fn check_backward<R: Real>(
+    params: &Params<R>,
+    camera: &Camera,
+    out: &RenderOutput<R>,
+    d_rgb: &[[R; 3]],
+    d_alpha: &[R],
+) -> Result<(), RenderError> {
     params.validate()?;
     let npix = out.width as usize * out.height as usize;
     if d_rgb.len() != npix || d_alpha.len() != npix {
@@ -252,7 +268,5 @@ pub fn backward<R: Real>(
             out.height
         )));
     }
-    let view = project::View::new(camera);
-    let d2 = raster::backward(&view, out, d_rgb, d_alpha);
-    Ok(project::backward_all(params, &view, &d2))
+    Ok(())
 }

@@ -2,10 +2,12 @@
 //! Work is parallel over rows of 16x16 tiles; inside a tile the loop runs Gaussian by
 //! Gaussian over the pixels of its footprint, with per-pixel state in fixed arrays.
 
+use super::fast;
 use super::project::{Grad2D, Splat, View};
 use super::real::Real;
 use super::{RenderOutput, ALPHA_MAX, ALPHA_MIN, T_MIN};
 use rayon::prelude::*;
+use std::any::TypeId;
 
 /// Tile side in pixels.
 pub const TILE: u32 = 16;
@@ -71,41 +73,80 @@ pub(crate) fn bin<R: Real>(
             .unwrap_or(std::cmp::Ordering::Equal)
             .then(a.cmp(&b))
     });
+    // Counting sort by tile, in parallel over chunks of the depth order: each chunk
+    // counts its (Gaussian, tile) pairs per tile, then writes them at its own offsets,
+    // so every tile's list stays in depth order.
+    let tiles = |g: u32| {
+        let r = splats[g as usize].rect;
+        let (tx0, tx1) = tile_span(r[0], r[2]);
+        let (ty0, ty1) = tile_span(r[1], r[3]);
+        (ty0..ty1).flat_map(move |ty| (tx0..tx1).map(move |tx| (ty * tiles_x + tx) as usize))
+    };
+    let chunk = order
+        .len()
+        .div_ceil(4 * rayon::current_num_threads().max(1))
+        .max(4096);
+    let mut offsets: Vec<Vec<u32>> = order
+        .par_chunks(chunk)
+        .map(|c| {
+            let mut n = vec![0u32; ntiles];
+            for &g in c {
+                for t in tiles(g) {
+                    n[t] += 1;
+                }
+            }
+            n
+        })
+        .collect();
     let mut start = vec![0u32; ntiles + 1];
-    for &g in &order {
-        let r = splats[g as usize].rect;
-        let (tx0, tx1) = tile_span(r[0], r[2]);
-        let (ty0, ty1) = tile_span(r[1], r[3]);
-        for ty in ty0..ty1 {
-            for tx in tx0..tx1 {
-                start[(ty * tiles_x + tx) as usize + 1] += 1;
-            }
-        }
-    }
     for t in 0..ntiles {
-        start[t + 1] += start[t];
-    }
-    let mut fill: Vec<u32> = start[..ntiles].to_vec();
-    let mut entries = vec![0u32; start[ntiles] as usize];
-    for &g in &order {
-        let r = splats[g as usize].rect;
-        let (tx0, tx1) = tile_span(r[0], r[2]);
-        let (ty0, ty1) = tile_span(r[1], r[3]);
-        for ty in ty0..ty1 {
-            for tx in tx0..tx1 {
-                let t = (ty * tiles_x + tx) as usize;
-                entries[fill[t] as usize] = g;
-                fill[t] += 1;
-            }
+        let mut o = start[t];
+        for c in offsets.iter_mut() {
+            let n = c[t];
+            c[t] = o;
+            o += n;
         }
+        start[t + 1] = o;
     }
+    let mut entries = vec![0u32; start[ntiles] as usize];
+    let out = Shared(entries.as_mut_ptr());
+    order
+        .par_chunks(chunk)
+        .zip(offsets.par_iter_mut())
+        .for_each(|(c, off)| {
+            for &g in c {
+                for t in tiles(g) {
+                    // SAFETY: the offsets of different chunks and tiles are disjoint
+                    // ranges of `entries` (prefix sums of the counts above).
+                    unsafe { *out.at(off[t] as usize) = g };
+                    off[t] += 1;
+                }
+            }
+        });
     (tiles_x, tiles_y, start, entries)
+}
+
+/// A pointer that threads write disjoint elements through.
+struct Shared(*mut u32);
+// SAFETY: users write disjoint elements only.
+unsafe impl Sync for Shared {}
+impl Shared {
+    /// Element `i`. SAFETY: `i` is in bounds and no other thread touches it.
+    unsafe fn at(&self, i: usize) -> *mut u32 {
+        self.0.add(i)
+    }
 }
 
 /// The part of a splat's box inside the tile at pixel origin `(x0, y0)` of size `tw x th`,
 /// in tile-local coordinates.
 #[inline(always)]
-fn clip(rect: &[u32; 4], x0: u32, y0: u32, tw: u32, th: u32) -> (usize, usize, usize, usize) {
+pub(super) fn clip(
+    rect: &[u32; 4],
+    x0: u32,
+    y0: u32,
+    tw: u32,
+    th: u32,
+) -> (usize, usize, usize, usize) {
     let lx0 = rect[0].max(x0) - x0;
     let lx1 = rect[2].min(x0 + tw).saturating_sub(x0);
     let ly0 = rect[1].max(y0) - y0;
@@ -185,12 +226,33 @@ pub(crate) fn forward<R: Real>(
     }
 }
 
-struct RowOut<'a, R> {
-    rgb: &'a mut [[R; 3]],
-    alpha: &'a mut [R],
-    depth: &'a mut [R],
-    final_t: &'a mut [R],
-    n_contrib: &'a mut [u32],
+/// The output rows of one row of tiles.
+pub(super) struct RowOut<'a, R> {
+    pub rgb: &'a mut [[R; 3]],
+    pub alpha: &'a mut [R],
+    pub depth: &'a mut [R],
+    pub final_t: &'a mut [R],
+    pub n_contrib: &'a mut [u32],
+}
+
+/// True when `R` is `f32` (then the vectorised loops of [`fast`] run).
+fn is_f32<R: 'static>() -> bool {
+    TypeId::of::<R>() == TypeId::of::<f32>()
+}
+
+/// Views a slice of `A` as a slice of `B`.
+/// SAFETY: the caller checks that `A` and `B` are the same type (only their generic
+/// spelling differs).
+unsafe fn same<A, B>(a: &[A]) -> &[B] {
+    debug_assert_eq!(std::mem::size_of::<A>(), std::mem::size_of::<B>());
+    std::slice::from_raw_parts(a.as_ptr().cast(), a.len())
+}
+
+/// Mutable [`same`].
+/// SAFETY: as for [`same`].
+unsafe fn same_mut<A, B>(a: &mut [A]) -> &mut [B] {
+    debug_assert_eq!(std::mem::size_of::<A>(), std::mem::size_of::<B>());
+    std::slice::from_raw_parts_mut(a.as_mut_ptr().cast(), a.len())
 }
 
 /// 1 or 0 as a float, so masks stay in vector registers.
@@ -220,6 +282,20 @@ fn forward_tile<R: Real>(
     bg: [R; 3],
     out: &mut RowOut<R>,
 ) -> u64 {
+    if is_f32::<R>() {
+        // SAFETY: R is f32, so every cast below is to the same type.
+        unsafe {
+            let mut o = RowOut {
+                rgb: same_mut(out.rgb),
+                alpha: same_mut(out.alpha),
+                depth: same_mut(out.depth),
+                final_t: same_mut(out.final_t),
+                n_contrib: &mut *out.n_contrib,
+            };
+            let bg = bg.map(|c| c.to_f32());
+            return fast::forward_tile(same(splats), list, x0, y0, w, h, bg, &mut o);
+        }
+    }
     const S: usize = TILE as usize;
     let tw = TILE.min(w - x0);
     let th = TILE.min(h - y0);
@@ -358,12 +434,13 @@ pub(crate) fn backward<R: Real>(
     d2
 }
 
-struct Images<'a, R> {
-    d_rgb: &'a [[R; 3]],
-    d_alpha: &'a [R],
-    final_t: &'a [R],
-    n_contrib: &'a [u32],
-    width: u32,
+/// What the backward pass of a tile reads per pixel.
+pub(super) struct Images<'a, R> {
+    pub d_rgb: &'a [[R; 3]],
+    pub d_alpha: &'a [R],
+    pub final_t: &'a [R],
+    pub n_contrib: &'a [u32],
+    pub width: u32,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -378,6 +455,21 @@ fn backward_tile<R: Real>(
     img: &Images<R>,
     grads: &mut [Grad2D<R>],
 ) {
+    if is_f32::<R>() {
+        // SAFETY: R is f32, so every cast below is to the same type.
+        unsafe {
+            let img = Images {
+                d_rgb: same(img.d_rgb),
+                d_alpha: same(img.d_alpha),
+                final_t: same(img.final_t),
+                n_contrib: img.n_contrib,
+                width: img.width,
+            };
+            let bg = bg.map(|c| c.to_f32());
+            fast::backward_tile(same(splats), list, x0, y0, w, h, bg, &img, same_mut(grads));
+            return;
+        }
+    }
     const S: usize = TILE as usize;
     let tw = TILE.min(w - x0);
     let th = TILE.min(h - y0);

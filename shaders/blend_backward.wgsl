@@ -1,0 +1,154 @@
+// Reverse of blend_forward.wgsl: one workgroup per 16x16 tile walks the tile's splats
+// back to front, each invocation undoing its pixel's blend (as raster::backward_tile on
+// the CPU). The 9 per-splat gradients are summed over the tile in workgroup memory and
+// added to the splat's totals with integer-encoded f32 atomics (compare-and-swap).
+
+struct Splat {
+    a: vec4<f32>,
+    b: vec4<f32>,
+    c: vec4<f32>,
+    rect: vec4<u32>,
+}
+
+struct Frame {
+    width: u32,
+    height: u32,
+    tiles_x: u32,
+    _pad: u32,
+    bg: vec4<f32>,
+}
+
+@group(0) @binding(0) var<uniform> frame: Frame;
+@group(0) @binding(1) var<storage, read> splats: array<Splat>;
+@group(0) @binding(2) var<storage, read> tile_start: array<u32>;
+@group(0) @binding(3) var<storage, read> entries: array<u32>;
+// Per pixel: final transmittance, n_contrib (bits), unused, unused.
+@group(0) @binding(4) var<storage, read> pix_state: array<vec2<f32>>;
+// Per pixel: dL/dr, dL/dg, dL/db, dL/dalpha.
+@group(0) @binding(5) var<storage, read> d_pix: array<vec4<f32>>;
+// 9 f32 (as bits) per splat: du, dv, da, db, dc, dopacity, dr, dg, db.
+@group(0) @binding(6) var<storage, read_write> grads: array<atomic<u32>>;
+
+const ALPHA_MIN: f32 = 0.003921569; // 1/255
+const ALPHA_MAX: f32 = 0.99;
+
+var<workgroup> red: array<array<f32, 256>, 9>;
+var<workgroup> max_last: atomic<u32>;
+
+fn add_f32(i: u32, v: f32) {
+    var old = atomicLoad(&grads[i]);
+    loop {
+        let r = atomicCompareExchangeWeak(&grads[i], old, bitcast<u32>(bitcast<f32>(old) + v));
+        if r.exchanged {
+            break;
+        }
+        old = r.old_value;
+    }
+}
+
+@compute @workgroup_size(16, 16, 1)
+fn main(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let tile = wg.y * frame.tiles_x + wg.x;
+    let x = wg.x * 16u + lid.x;
+    let y = wg.y * 16u + lid.y;
+    let inside = x < frame.width && y < frame.height;
+    let px = f32(x) + 0.5;
+    let py = f32(y) + 0.5;
+    let start = tile_start[tile];
+    var t = 0.0;
+    var tfin = 0.0;
+    var last = 0u;
+    var dc = vec3<f32>(0.0);
+    var da = 0.0;
+    var acc = frame.bg.xyz;
+    if li == 0u {
+        atomicStore(&max_last, 0u);
+    }
+    workgroupBarrier();
+    if inside {
+        let o = y * frame.width + x;
+        let st = pix_state[o];
+        t = st.x;
+        tfin = st.x;
+        last = bitcast<u32>(st.y);
+        let d = d_pix[o];
+        dc = d.xyz;
+        da = d.w;
+        atomicMax(&max_last, last);
+    }
+    let n = workgroupUniformLoad(&max_last);
+    for (var jj = n; jj > 0u; jj--) {
+        let j = jj - 1u;
+        let gi = entries[start + j];
+        let s = splats[gi];
+        var g0 = 0.0;
+        var g1 = 0.0;
+        var g2 = 0.0;
+        var g3 = 0.0;
+        var g4 = 0.0;
+        var g5 = 0.0;
+        var g6 = 0.0;
+        var g7 = 0.0;
+        var g8 = 0.0;
+        let in_rect = x >= s.rect.x && x < s.rect.z && y >= s.rect.y && y < s.rect.w;
+        if inside && in_rect && j < last {
+            let dx = s.a.x - px;
+            let dy = s.a.y - py;
+            let bdy = s.a.w * dy;
+            let power = (0.5 * s.a.z * dx + bdy) * dx + 0.5 * s.b.x * dy * dy;
+            let gauss = exp(-power);
+            let raw = s.b.y * gauss;
+            let a = min(raw, ALPHA_MAX);
+            if power >= 0.0 && a >= ALPHA_MIN {
+                let col = vec3<f32>(s.b.z, s.b.w, s.c.x);
+                let inv = 1.0 / (1.0 - a);
+                let ti = t * inv;
+                let w = a * ti;
+                let dl_da = da * tfin * inv + ti * dot(col - acc, dc);
+                g6 = w * dc.x;
+                g7 = w * dc.y;
+                g8 = w * dc.z;
+                acc = a * col + (1.0 - a) * acc;
+                t = ti;
+                if raw <= ALPHA_MAX {
+                    g5 = gauss * dl_da;
+                    let dp = -a * dl_da;
+                    g0 = dp * (s.a.z * dx + bdy);
+                    g1 = dp * (s.a.w * dx + s.b.x * dy);
+                    g2 = dp * 0.5 * dx * dx;
+                    g3 = dp * dx * dy;
+                    g4 = dp * 0.5 * dy * dy;
+                }
+            }
+        }
+        red[0][li] = g0;
+        red[1][li] = g1;
+        red[2][li] = g2;
+        red[3][li] = g3;
+        red[4][li] = g4;
+        red[5][li] = g5;
+        red[6][li] = g6;
+        red[7][li] = g7;
+        red[8][li] = g8;
+        workgroupBarrier();
+        for (var step = 128u; step > 0u; step >>= 1u) {
+            if li < step {
+                for (var k = 0u; k < 9u; k++) {
+                    red[k][li] += red[k][li + step];
+                }
+            }
+            workgroupBarrier();
+        }
+        if li < 9u {
+            let v = red[li][0];
+            if v != 0.0 {
+                add_f32(gi * 9u + li, v);
+            }
+        }
+        workgroupBarrier();
+    }
+}
