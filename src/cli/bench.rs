@@ -19,6 +19,8 @@ pub enum Bench {
     Export(ExportArgs),
     /// Renderer forward and backward ms per frame over image and scene sizes and CPU threads.
     Render(super::render::BenchArgs),
+    /// Rigging time, memory and error over 1k-100k elements x 20-200 frames and solver effort, plus the glTF assets.
+    Rig(super::rig::BenchArgs),
 }
 
 /// Arguments of `riggs bench export`.
@@ -43,6 +45,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     match a.what {
         Bench::Export(e) => export(e),
         Bench::Render(r) => super::render::bench(r),
+        Bench::Rig(r) => super::rig::bench(r),
     }
 }
 

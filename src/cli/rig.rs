@@ -82,3 +82,189 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// Arguments of `riggs bench rig`.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Element counts to sweep (synthetic bending chain).
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1_000, 10_000, 100_000])]
+    pub elements: Vec<usize>,
+    /// Frame counts to sweep.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![20, 200])]
+    pub frames: Vec<usize>,
+    /// Solver efforts (outer iterations) to sweep.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1, 4])]
+    pub iters: Vec<usize>,
+    /// Also rig the shared glTF assets (CesiumMan, RiggedFigure) when ../shared is present.
+    #[arg(long, default_value_t = true)]
+    pub assets: bool,
+    /// Where to write the plot of seconds against elements x frames.
+    #[arg(long, default_value = "bench-rig.png")]
+    pub plot: PathBuf,
+}
+
+/// A bending 8-segment tube with `n` surface points over `t` frames, skinned rigidly per segment.
+fn synthetic_chain(n: usize, t: usize) -> anyhow::Result<riggs::scene::Sequence> {
+    use glam::{DQuat, DVec3};
+    use riggs::rig::fit::{globals, Bones, Pose};
+    let segs = 8usize;
+    let joints: Vec<DVec3> = (0..=segs).map(|i| DVec3::X * i as f64 * 0.25).collect();
+    let b = Bones {
+        parents: (0..=segs).map(|i| i.checked_sub(1)).collect(),
+        joints,
+    };
+    let around = 16usize;
+    let rings = n.div_ceil(around).max(1);
+    let pts: Vec<(DVec3, usize)> = (0..n)
+        .map(|i| {
+            let (ring, a) = (i / around, i % around);
+            let x = (ring as f64 + 0.5) / rings as f64 * 2.0;
+            let phi = a as f64 / around as f64 * std::f64::consts::TAU;
+            let seg = ((x / 0.25) as usize).min(segs - 1);
+            (DVec3::new(x, 0.06 * phi.cos(), 0.06 * phi.sin()), seg + 1)
+        })
+        .collect();
+    let frames: Vec<Vec<[f32; 3]>> = (0..t)
+        .map(|f| {
+            let s = f as f64 / t as f64 * std::f64::consts::TAU;
+            let pose = Pose {
+                local: (0..=segs)
+                    .map(|j| DQuat::from_axis_angle(DVec3::Z, 0.4 * (s + j as f64 * 0.6).sin()))
+                    .collect(),
+                tau: DVec3::new(0.1 * s.sin(), 0.0, 0.0),
+            };
+            let g = globals(&b, &pose);
+            pts.iter()
+                .map(|(x, j)| g[*j].apply(*x).as_vec3().to_array())
+                .collect()
+        })
+        .collect();
+    let times = (0..t).map(|f| f as f32 / 24.0).collect();
+    Ok(riggs::scene::Sequence::from_frames(times, frames, vec![])?)
+}
+
+/// Peak resident memory of this process in MiB (Linux), 0 where unknown.
+fn peak_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|v| v.parse::<f64>().ok())
+            })
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
+}
+
+/// Runs `riggs bench rig`: a table of time, memory and error over sizes and efforts, and a plot.
+pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
+    println!(
+        "{:<14} {:>8} {:>6} {:>5} {:>6} {:>9} {:>10} {:>9} {:>9} {:>12}",
+        "case",
+        "elements",
+        "frames",
+        "iters",
+        "joints",
+        "seconds",
+        "peak MiB",
+        "rmse %",
+        "held %",
+        "ns/elem/frm"
+    );
+    let mut pts: Vec<(f64, f64)> = Vec::new();
+    let mut row = |name: &str,
+                   seq: &riggs::scene::Sequence,
+                   iters: usize,
+                   plot: bool|
+     -> anyhow::Result<()> {
+        let mut o = RigOptions::default();
+        o.fit.iters = iters;
+        let r = rig_motion(seq, None, None, None, &o)?;
+        let m = &r.metrics;
+        let work = (seq.n * seq.frames()) as f64;
+        println!(
+            "{:<14} {:>8} {:>6} {:>5} {:>6} {:>9.3} {:>10.0} {:>9.4} {:>9} {:>12.0}",
+            name,
+            seq.n,
+            seq.frames(),
+            iters,
+            m.joints,
+            m.seconds,
+            peak_mib(),
+            m.rmse_pct,
+            m.rmse_heldout_pct.map_or("-".into(), |v| format!("{v:.4}")),
+            m.seconds * 1e9 / work
+        );
+        if plot {
+            pts.push((work, m.seconds));
+        }
+        Ok(())
+    };
+    if a.assets {
+        for name in ["CesiumMan", "RiggedFigure"] {
+            let p = PathBuf::from(format!("../shared/data/gltf/{name}.glb"));
+            if !p.is_file() {
+                println!("{name}: {} not found, skipped", p.display());
+                continue;
+            }
+            let m = load_motion(&p, &LoadOptions::default())?;
+            for &it in &a.iters {
+                row(name, &m.sequence, it, false)?;
+            }
+        }
+    }
+    for &n in &a.elements {
+        for &t in &a.frames {
+            let seq = synthetic_chain(n, t)?;
+            for &it in &a.iters {
+                row("chain", &seq, it, it == *a.iters.last().unwrap_or(&1))?;
+            }
+        }
+    }
+    // Log-log plot of seconds against elements x frames; a slope of 1 is linear cost.
+    let (w, h) = (640u32, 480u32);
+    let mut c = plot::Canvas::new(w, h);
+    if pts.len() >= 2 {
+        let lx: Vec<f64> = pts.iter().map(|p| p.0.log10()).collect();
+        let ly: Vec<f64> = pts.iter().map(|p| p.1.max(1e-6).log10()).collect();
+        let (x0, x1) = (
+            lx.iter().cloned().fold(f64::MAX, f64::min),
+            lx.iter().cloned().fold(f64::MIN, f64::max),
+        );
+        let (y0, y1) = (
+            ly.iter().cloned().fold(f64::MAX, f64::min),
+            ly.iter().cloned().fold(f64::MIN, f64::max),
+        );
+        let px = |x: f64, y: f64| {
+            (
+                40.0 + (x - x0) / (x1 - x0).max(1e-9) * (w as f64 - 80.0),
+                h as f64 - 40.0 - (y - y0) / (y1 - y0).max(1e-9) * (h as f64 - 80.0),
+            )
+        };
+        c.line(px(x0, y0), px(x1, y0), [0, 0, 0]);
+        c.line(px(x0, y0), px(x0, y1), [0, 0, 0]);
+        // Reference slope 1 through the smallest case.
+        c.line(
+            px(lx[0], ly[0]),
+            px(x1, ly[0] + (x1 - lx[0])),
+            [120, 120, 220],
+        );
+        for (x, y) in lx.iter().zip(&ly) {
+            let (u, v) = px(*x, *y);
+            c.dot(u, v, 4, [200, 30, 30]);
+        }
+        let n = lx.len() as f64;
+        let (mx, my) = (lx.iter().sum::<f64>() / n, ly.iter().sum::<f64>() / n);
+        let slope = lx
+            .iter()
+            .zip(&ly)
+            .map(|(x, y)| (x - mx) * (y - my))
+            .sum::<f64>()
+            / lx.iter().map(|x| (x - mx).powi(2)).sum::<f64>().max(1e-12);
+        println!("log-log slope of seconds against elements x frames: {slope:.2} (1 = linear)");
+    }
+    c.save(&a.plot)?;
+    println!("plot: {} (red: runs, blue: slope 1)", a.plot.display());
+    Ok(())
+}

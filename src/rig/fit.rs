@@ -874,3 +874,71 @@ pub fn interpolate(a: &Pose, b: &Pose, t0: f64, t1: f64, t: f64) -> Pose {
         tau: a.tau.lerp(b.tau, s),
     }
 }
+
+/// Moves each pivot joint to the point that the bones meeting there agree on best over the
+/// motion (Le & Deng 2014 style): per frame, rigid fits F of each bone's dominant elements;
+/// joint p goes to argmin_x sum_t sum_(a, b) |F_a x - F_b x|^2 over the bones meeting at p
+/// (bone p and its children), with a small pull toward its current place so hinges (whose
+/// axis leaves a line of solutions) keep the point nearest the medial estimate.
+pub fn refine_joints(b: &Bones, rest: &[DVec3], w: &Weights, targets: &[&[[f32; 3]]]) -> Bones {
+    let nb = b.len();
+    let own = own_elements(b, w);
+    let flat: Vec<Vec<Option<Rigid>>> = targets
+        .par_iter()
+        .map(|tgt| {
+            (0..nb)
+                .map(|j| {
+                    (own[j].len() >= 4).then(|| {
+                        let src: Vec<DVec3> = own[j].iter().map(|&i| rest[i as usize]).collect();
+                        let dst: Vec<DVec3> = own[j].iter().map(|&i| v(tgt[i as usize])).collect();
+                        fit_rigid(&src, &dst, &vec![1.0; src.len()], DQuat::IDENTITY, 1e-9)
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    let mut out = b.clone();
+    for p in 0..nb {
+        let mut meet: Vec<usize> = (0..nb).filter(|&c| b.parents[c] == Some(p)).collect();
+        if meet.is_empty() {
+            continue;
+        }
+        meet.insert(0, p);
+        let mut ata = DMat3::ZERO;
+        let mut atb = DVec3::ZERO;
+        for fr in &flat {
+            let valid: Vec<Rigid> = meet.iter().filter_map(|&j| fr[j]).collect();
+            for x in 0..valid.len() {
+                for y in x + 1..valid.len() {
+                    let a = DMat3::from_quat(valid[x].r) - DMat3::from_quat(valid[y].r);
+                    let d = valid[x].t - valid[y].t;
+                    ata += a.transpose() * a;
+                    atb -= a.transpose() * d;
+                }
+            }
+        }
+        let tr = (ata.x_axis.x + ata.y_axis.y + ata.z_axis.z) / 3.0;
+        if !(tr > 1e-12) {
+            continue; // the bones meeting here never move relative to each other
+        }
+        let lam = 0.01 * tr;
+        let m = ata + DMat3::from_diagonal(DVec3::splat(lam));
+        if m.determinant().abs() < 1e-300 {
+            continue;
+        }
+        let x = m.inverse() * (atb + b.joints[p] * lam);
+        if x.is_finite() {
+            out.joints[p] = x;
+        }
+    }
+    out
+}
+
+/// Elements per bone by dominant weight.
+fn own_elements(b: &Bones, w: &Weights) -> Vec<Vec<u32>> {
+    let mut own = vec![Vec::new(); b.len()];
+    for i in 0..w.len() {
+        own[w.dominant(i)].push(i as u32);
+    }
+    own
+}

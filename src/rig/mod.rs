@@ -43,6 +43,8 @@ pub struct RigOptions {
     /// A bone whose rotation relative to its parent moves its elements less than this
     /// fraction of the diagonal in every frame is merged.
     pub merge_tol: f64,
+    /// Move pivot joints to where the motion says the bones meet (one extra fit).
+    pub refine_joints: bool,
     /// Leave every n-th frame out of the fit to measure interpolation error (0: none).
     pub holdout_every: usize,
 }
@@ -54,6 +56,7 @@ impl Default for RigOptions {
             skeleton: skeleton::SkeletonOptions::default(),
             contract: candidates::ContractOptions::default(),
             merge_tol: 2e-3,
+            refine_joints: true,
             holdout_every: 5,
         }
     }
@@ -208,6 +211,18 @@ pub fn rig_motion(
 
     let targets: Vec<&[[f32; 3]]> = train.iter().map(|&f| seq.frame(f)).collect();
     let (mut w, mut poses) = fit::fit(&bones, &rest, &targets, &o.fit, scale);
+    if o.refine_joints && bones.len() > 1 {
+        // Pivots from the motion; kept only when they lower the fitting error.
+        let refined = fit::refine_joints(&bones, &rest, &w, &targets);
+        let (w2, p2) = fit::fit(&refined, &rest, &targets, &o.fit, scale);
+        if fit::rmse(&refined, &rest, &w2, &targets, &p2)
+            < fit::rmse(&bones, &rest, &w, &targets, &poses)
+        {
+            bones = refined;
+            w = w2;
+            poses = p2;
+        }
+    }
     step("fit", &mut lap);
     let mut merged = false;
     while let Some((nb, map, gone)) =
