@@ -150,28 +150,31 @@ impl Prepared {
     }
 }
 
-/// Adds morph detail, reduces keys, and measures the asset as written against the input.
+/// Adds morph detail, reduces keys, and measures the asset as written against the asset
+/// before writing (and, with detail, against the capture).
 pub fn prepare(input: &Input, s: &Settings) -> Result<Prepared, ReportError> {
     if !(s.max_key_angle > 0.0) {
         return Err(ReportError::Setting(
             "the largest key angle must be positive".into(),
         ));
     }
-    let reference = sample(&input.asset, &input.asset, &input.times);
+    let mut asset = input.asset.clone();
+    let mut basis = None;
+    if let Some((motion, targets)) = &s.detail {
+        let rig = input.rig.as_ref().ok_or(DetailError::NotARig)?;
+        let b = detail::fit(rig, &asset, motion, *targets)?;
+        detail::attach(&mut asset, &b);
+        basis = Some(b);
+    }
+    // The reference is the asset before writing (morphs included): the error measures
+    // what writing costs; the detail report measures the capture.
+    let reference = sample(&input.asset, &asset, &input.times);
     let diagonal = diagonal(&reference);
     let tolerance = s.key_tolerance.unwrap_or(1e-4 * diagonal);
     if !(tolerance.is_finite() && tolerance >= 0.0) {
         return Err(ReportError::Setting(format!(
             "key tolerance {tolerance} must be >= 0"
         )));
-    }
-    let mut asset = input.asset.clone();
-    let mut detail_report = None;
-    if let Some((motion, targets)) = &s.detail {
-        let rig = input.rig.as_ref().ok_or(DetailError::NotARig)?;
-        let basis = detail::fit(rig, &asset, motion, *targets)?;
-        detail::attach(&mut asset, &basis);
-        detail_report = Some(basis);
     }
     let rep = reduce(
         &mut asset,
@@ -183,8 +186,8 @@ pub fn prepare(input: &Input, s: &Settings) -> Result<Prepared, ReportError> {
     let written = as_written(&asset, &s.export);
     let got = sample(&input.asset, &written, &input.times);
     let error = errors(&reference, &got);
-    let detail = match (&s.detail, detail_report) {
-        (Some((motion, _)), Some(basis)) => Some(detail::measure(&written, motion, basis)),
+    let detail = match (&s.detail, basis) {
+        (Some((motion, _)), Some(b)) => Some(detail::measure(&written, motion, b)),
         _ => None,
     };
     Ok(Prepared {

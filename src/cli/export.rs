@@ -1,8 +1,9 @@
 use anyhow::Context;
-use riggs::io::{gltf, write_atomic};
-use riggs_exporters::reduce::{reduce, ReduceOptions};
-use riggs_exporters::{as_written, ExportOptions, SkinnedAsset, SplatLayout, UpAxis, WeightFormat};
-use std::path::{Path, PathBuf};
+use riggs::asset::report::{self, Settings};
+use riggs::asset::ProxyOptions;
+use riggs::io::write_atomic;
+use riggs_exporters::{ExportOptions, SplatLayout, UpAxis, WeightFormat};
+use std::path::PathBuf;
 
 /// Arguments of `riggs export`.
 #[derive(clap::Args)]
@@ -54,6 +55,19 @@ pub struct Args {
     /// JSON file for --dump-skinned: {"times", "diagonal", "mesh": [T][3V], "splats": [T][3S]}.
     #[arg(long)]
     pub dump_out: Option<PathBuf>,
+    /// Most triangles of the proxy mesh extracted from a Gaussian-only rig's density.
+    #[arg(long, default_value_t = 20_000)]
+    pub proxy_budget: usize,
+    /// The capture the rig was fitted to (any `riggs rig` input): bake what skinning misses
+    /// of it as morph targets with animated weights.
+    #[arg(long, requires = "morphs")]
+    pub detail_from: Option<PathBuf>,
+    /// Morph targets to bake from --detail-from (top principal components of the residuals).
+    #[arg(long, requires = "detail_from")]
+    pub morphs: Option<usize>,
+    /// Frames per second for --detail-from inputs that need a sampling rate.
+    #[arg(long, default_value_t = 24.0)]
+    pub detail_fps: f32,
 }
 
 /// Splat layout on the command line.
@@ -87,7 +101,7 @@ pub enum Weights {
     U8,
 }
 
-/// Runs `riggs export`.
+/// Runs `riggs export`: parse, prepare in the library, write, print.
 pub fn run(a: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
         a.glb.is_some() || a.usd.is_some() || a.dump_out.is_some(),
@@ -104,10 +118,37 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.max_influences
     );
     anyhow::ensure!(a.max_key_angle > 0.0, "--max-key-angle must be positive");
-    let (input, times, notes) = load(&a.input)?;
-    riggs_exporters::check(&input)
-        .with_context(|| format!("{}: refusing to export", a.input.display()))?;
-    let opts = ExportOptions {
+    let dump_times: Option<Vec<f32>> = a
+        .dump_skinned
+        .as_deref()
+        .map(|spec| {
+            spec.split(',')
+                .map(|s| {
+                    s.trim()
+                        .parse::<f32>()
+                        .with_context(|| format!("--dump-skinned: {s:?} is not a time"))
+                })
+                .collect::<anyhow::Result<_>>()
+        })
+        .transpose()?;
+    let proxy = ProxyOptions {
+        budget: a.proxy_budget,
+        ..ProxyOptions::default()
+    };
+    let input = report::load_input(&a.input, &proxy)?;
+    let detail = match (&a.detail_from, a.morphs) {
+        (Some(p), Some(n)) => {
+            let opt = riggs::io::LoadOptions {
+                fps: a.detail_fps,
+                clip: None,
+            };
+            let m = riggs::io::load_motion(p, &opt)
+                .with_context(|| format!("--detail-from {}", p.display()))?;
+            Some((m, n))
+        }
+        _ => None,
+    };
+    let export = ExportOptions {
         splats: match a.splats {
             Splats::Rigid => SplatLayout::Rigid,
             Splats::Skinned => SplatLayout::Skinned,
@@ -125,191 +166,113 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             Weights::U8 => WeightFormat::U8,
         },
     };
-    let reference = sample(&input, &input, &times);
-    let diagonal = diagonal(&reference);
-    let tolerance = a.key_tolerance.unwrap_or(1e-4 * diagonal);
-    anyhow::ensure!(
-        tolerance.is_finite() && tolerance >= 0.0,
-        "--key-tolerance {tolerance} must be >= 0"
-    );
-    let mut asset = input.clone();
-    let rep = reduce(
-        &mut asset,
-        &ReduceOptions {
-            tolerance,
-            max_key_angle: a.max_key_angle,
-        },
-    );
-    let written = as_written(&asset, &opts);
-    let got = sample(&input, &written, &times);
-    let (rmse, max_err) = errors(&reference, &got);
+    let settings = Settings {
+        export,
+        key_tolerance: a.key_tolerance,
+        max_key_angle: a.max_key_angle,
+        detail,
+    };
+    let p = report::prepare(&input, &settings)
+        .with_context(|| format!("{}: refusing to export", a.input.display()))?;
 
+    let refuse = || format!("{}: refusing to export", a.input.display());
     let glb = a
         .glb
         .as_ref()
-        .map(|_| riggs_exporters::write_glb(&asset, &opts))
+        .map(|_| riggs_exporters::write_glb(&p.asset, &export))
         .transpose()
-        .with_context(|| format!("{}: refusing to export", a.input.display()))?;
+        .with_context(refuse)?;
     let usd = a
         .usd
         .as_ref()
-        .map(|_| riggs_exporters::write_usda(&asset, &opts))
+        .map(|_| riggs_exporters::write_usda(&p.asset, &export))
         .transpose()
-        .with_context(|| format!("{}: refusing to export", a.input.display()))?;
-    if let (Some(p), Some(b)) = (&a.glb, &glb) {
-        write_atomic(p, b)?;
+        .with_context(refuse)?;
+    if let (Some(path), Some(b)) = (&a.glb, &glb) {
+        write_atomic(path, b)?;
     }
-    if let (Some(p), Some(u)) = (&a.usd, &usd) {
-        write_atomic(p, u.as_bytes())?;
+    if let (Some(path), Some(u)) = (&a.usd, &usd) {
+        write_atomic(path, u.as_bytes())?;
     }
-    if let (Some(spec), Some(out)) = (&a.dump_skinned, &a.dump_out) {
-        dump(&written, spec, out, diagonal)?;
+    if let (Some(times), Some(out)) = (&dump_times, &a.dump_out) {
+        let d = report::dump_skinned(&p.written, times, p.diagonal);
+        let text = serde_json::to_string(&d)?;
+        write_atomic(out, text.as_bytes())?;
     }
 
-    let pct = |e: f64| {
-        if diagonal > 0.0 {
-            100.0 * e / diagonal
-        } else {
-            0.0
-        }
+    let rep = &p.reduce;
+    let splats = if export.splats == SplatLayout::None {
+        0
+    } else {
+        p.asset.splats.as_ref().map_or(0, |s| s.positions.len())
     };
+    let vertices = p.asset.mesh.as_ref().map_or(0, |m| m.positions.len());
+    let triangles = p.asset.mesh.as_ref().map_or(0, |m| m.indices.len() / 3);
+    let detail_json = p.detail.as_ref().map(|d| {
+        serde_json::json!({
+            "targets": d.targets,
+            "energy_kept": d.energy_kept,
+            "singular_values": d.singular_values,
+            "rmse_percent_diagonal_without": 100.0 * d.without.rmse / d.diagonal.max(1e-30),
+            "rmse_percent_diagonal_with": 100.0 * d.with.rmse / d.diagonal.max(1e-30),
+            "max_error_percent_diagonal_without": 100.0 * d.without.max / d.diagonal.max(1e-30),
+            "max_error_percent_diagonal_with": 100.0 * d.with.max / d.diagonal.max(1e-30),
+        })
+    });
     let report = serde_json::json!({
         "input": a.input.display().to_string(),
-        "glb": a.glb.as_ref().map(|p| serde_json::json!({"path": p.display().to_string(), "bytes": glb.as_ref().map_or(0, |b| b.len())})),
-        "usd": a.usd.as_ref().map(|p| serde_json::json!({"path": p.display().to_string(), "bytes": usd.as_ref().map_or(0, |u| u.len())})),
-        "joints": asset.joints.len(),
-        "vertices": asset.mesh.as_ref().map_or(0, |m| m.positions.len()),
-        "splats": if opts.splats == SplatLayout::None { 0 } else { asset.splats.as_ref().map_or(0, |s| s.positions.len()) },
-        "clips": asset.clips.len(),
-        "frames_compared": times.iter().map(Vec::len).sum::<usize>(),
-        "key_tolerance": tolerance,
+        "glb": a.glb.as_ref().map(|path| serde_json::json!({"path": path.display().to_string(), "bytes": glb.as_ref().map_or(0, |b| b.len())})),
+        "usd": a.usd.as_ref().map(|path| serde_json::json!({"path": path.display().to_string(), "bytes": usd.as_ref().map_or(0, |u| u.len())})),
+        "joints": p.asset.joints.len(),
+        "vertices": vertices,
+        "triangles": triangles,
+        "splats": splats,
+        "clips": p.asset.clips.len(),
+        "frames_compared": p.frames_compared,
+        "key_tolerance": p.tolerance,
         "keys_before": rep.keys_before,
         "keys_after": rep.keys_after,
         "keys_removed": rep.removed(),
         "channels_dropped": rep.channels_dropped,
         "key_error_max": rep.max_error,
-        "diagonal": diagonal,
-        "rmse_percent_diagonal": pct(rmse),
-        "max_error_percent_diagonal": pct(max_err),
-        "notes": notes,
+        "diagonal": p.diagonal,
+        "rmse_percent_diagonal": p.percent(p.error.rmse),
+        "max_error_percent_diagonal": p.percent(p.error.max),
+        "detail": detail_json,
+        "notes": input.notes,
     });
     if a.json {
         println!("{report}");
-    } else {
-        for n in &notes {
-            eprintln!("note: {}: {n}", a.input.display());
-        }
-        if let (Some(p), Some(b)) = (&a.glb, &glb) {
-            println!("wrote {} ({} bytes)", p.display(), b.len());
-        }
-        if let (Some(p), Some(u)) = (&a.usd, &usd) {
-            println!("wrote {} ({} bytes)", p.display(), u.len());
-        }
+        return Ok(());
+    }
+    for n in &input.notes {
+        eprintln!("note: {}: {n}", a.input.display());
+    }
+    if let (Some(path), Some(b)) = (&a.glb, &glb) {
+        println!("wrote {} ({} bytes)", path.display(), b.len());
+    }
+    if let (Some(path), Some(u)) = (&a.usd, &usd) {
+        println!("wrote {} ({} bytes)", path.display(), u.len());
+    }
+    println!(
+        "{} joints, {vertices} vertices ({triangles} triangles), {splats} splats; keys {} -> {} ({} removed, {} still channels dropped, worst key error {:.3e})",
+        p.asset.joints.len(), rep.keys_before, rep.keys_after, rep.removed(), rep.channels_dropped, rep.max_error
+    );
+    println!(
+        "as written vs input motion over {} frames: RMSE {:.2e} % of diagonal, max {:.2e} %",
+        p.frames_compared,
+        p.percent(p.error.rmse),
+        p.percent(p.error.max)
+    );
+    if let Some(d) = &p.detail {
+        let pct = |e: f64| 100.0 * e / d.diagonal.max(1e-30);
         println!(
-            "{} joints, {} vertices, {} splats; keys {} -> {} ({} removed, {} still channels dropped, worst key error {:.3e})",
-            report["joints"], report["vertices"], report["splats"], rep.keys_before, rep.keys_after, rep.removed(), rep.channels_dropped, rep.max_error
-        );
-        println!(
-            "as written vs input motion over {} frames: RMSE {:.2e} % of diagonal, max {:.2e} %",
-            report["frames_compared"],
-            pct(rmse),
-            pct(max_err)
+            "vs the capture: RMSE {:.3} % of diagonal without morphs, {:.3} % with {} targets ({:.1} % of the residual energy)",
+            pct(d.without.rmse),
+            pct(d.with.rmse),
+            d.targets,
+            100.0 * d.energy_kept
         );
     }
-    Ok(())
-}
-
-/// The input as an asset, the frame times of each clip to compare at, and reader notes.
-fn load(path: &Path) -> anyhow::Result<(SkinnedAsset, Vec<Vec<f32>>, Vec<String>)> {
-    if path.is_dir() {
-        let rig = riggs::rig::Rig::load(path)?;
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "rig".into());
-        let asset = riggs::asset::from_rig(&rig, &name)
-            .with_context(|| format!("{}: cannot build the asset", path.display()))?;
-        return Ok((asset, vec![rig.animation.times.clone()], Vec::new()));
-    }
-    let g = gltf::read(path)?;
-    let times = g
-        .asset
-        .clips
-        .iter()
-        .map(riggs_exporters::usd::sample_times)
-        .collect();
-    Ok((g.asset, times, g.notes))
-}
-
-/// Skinned mesh vertices then splat centres of `a`, per clip per time. Elements of
-/// `shape` decide which sets are compared, so a dropped splat layout still lines up.
-fn sample(shape: &SkinnedAsset, a: &SkinnedAsset, times: &[Vec<f32>]) -> Vec<Vec<[f32; 3]>> {
-    let mut out = Vec::new();
-    for (clip, ts) in a.clips.iter().zip(times) {
-        for &t in ts {
-            let mut p = a.skinned_mesh(clip, t);
-            if let (Some(s), Some(_)) = (&a.splats, &shape.splats) {
-                p.extend(riggs_exporters::asset::skin_points(
-                    &a.skin_matrices(clip, t),
-                    &s.positions,
-                    &s.influences,
-                ));
-            }
-            out.push(p);
-        }
-    }
-    out
-}
-
-fn diagonal(frames: &[Vec<[f32; 3]>]) -> f64 {
-    let all: Vec<[f32; 3]> = frames.iter().flatten().copied().collect();
-    riggs::scene::bbox_diagonal(&all) as f64
-}
-
-/// (RMSE, max) distance between matching points; sets of different sizes (splats not
-/// written) compare only the common prefix, the mesh.
-fn errors(a: &[Vec<[f32; 3]>], b: &[Vec<[f32; 3]>]) -> (f64, f64) {
-    let (mut sum, mut n, mut worst) = (0.0f64, 0usize, 0.0f64);
-    for (fa, fb) in a.iter().zip(b) {
-        for (p, q) in fa.iter().zip(fb) {
-            let d2: f64 = (0..3).map(|i| (p[i] as f64 - q[i] as f64).powi(2)).sum();
-            sum += d2;
-            n += 1;
-            worst = worst.max(d2.sqrt());
-        }
-    }
-    ((sum / n.max(1) as f64).sqrt(), worst)
-}
-
-fn dump(a: &SkinnedAsset, spec: &str, out: &Path, diagonal: f64) -> anyhow::Result<()> {
-    let times: Vec<f32> = spec
-        .split(',')
-        .map(|s| {
-            s.trim()
-                .parse::<f32>()
-                .with_context(|| format!("--dump-skinned: {s:?} is not a time"))
-        })
-        .collect::<anyhow::Result<_>>()?;
-    let clip = a.clips.first().cloned().unwrap_or_default();
-    let flat = |v: Vec<[f32; 3]>| v.into_iter().flatten().collect::<Vec<f32>>();
-    let mesh: Vec<Vec<f32>> = times
-        .iter()
-        .map(|&t| flat(a.skinned_mesh(&clip, t)))
-        .collect();
-    let splats: Vec<Vec<f32>> = times
-        .iter()
-        .map(|&t| {
-            a.splats.as_ref().map_or(Vec::new(), |s| {
-                flat(riggs_exporters::asset::skin_points(
-                    &a.skin_matrices(&clip, t),
-                    &s.positions,
-                    &s.influences,
-                ))
-            })
-        })
-        .collect();
-    let j =
-        serde_json::json!({"times": times, "diagonal": diagonal, "mesh": mesh, "splats": splats});
-    write_atomic(out, j.to_string().as_bytes())?;
     Ok(())
 }

@@ -287,3 +287,25 @@ def gltf_json(glb: Path) -> dict:
     data = glb.read_bytes()
     n = int.from_bytes(data[12:16], "little")
     return json.loads(data[20:20 + n])
+
+
+def test_gaussian_rig_gets_a_watertight_proxy_mesh_within_budget(tmp_path):
+    import trimesh
+
+    write_gaussian_rig(tmp_path / "rig")
+    times = [0.0, 0.5, 1.0]
+    report, dump = export(tmp_path / "rig", tmp_path / "g", "--proxy-budget", "3000", times=times)
+    assert 0 < report["triangles"] <= 3000
+    doc = gltf_json(tmp_path / "g.glb")
+    tris = [p for m in doc["meshes"] for p in m["primitives"] if p.get("mode", 4) == 4]
+    assert len(tris) == 1 and "JOINTS_0" in tris[0]["attributes"]
+    scene = trimesh.load(str(tmp_path / "g.glb"), force="scene", process=False)
+    meshes = [g for g in scene.geometry.values() if isinstance(g, trimesh.Trimesh) and len(g.faces)]
+    assert len(meshes) == 1
+    assert meshes[0].is_watertight, "every proxy edge must be shared by exactly two triangles"
+    r = validate_gltf(tmp_path / "g.glb")
+    assert (r["errors"], r["warnings"]) == (0, 0), r["messages"]
+    usd = usd_skinned_points(tmp_path / "g.usda", times)
+    d = diagonal(dump["mesh"])
+    err = np.linalg.norm(usd - dump["mesh"], axis=-1).max()
+    assert err <= 1e-4 * d, f"UsdSkel vs riggs on the proxy differ by {err / d:.2e} of the diagonal"
