@@ -98,7 +98,8 @@ fn describe(p: &Path) -> anyhow::Result<Value> {
     }
     anyhow::ensure!(p.is_dir(), "no such file or folder");
     let mut out = serde_json::Map::new();
-    if p.join("transforms_train.json").is_file() || p.join("transforms.json").is_file() {
+    // exists(), not is_file(): a split file that cannot be read must be reported, not skipped.
+    if p.join("transforms_train.json").exists() || p.join("transforms.json").exists() {
         let ds = dnerf::read(p)?;
         let splits: serde_json::Map<String, Value> = ds
             .splits

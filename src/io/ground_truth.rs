@@ -198,6 +198,15 @@ pub fn read(dir: &Path) -> Result<GroundTruth, IoError> {
             ),
         ));
     }
+    if let Some(i) = h.times.iter().position(|t| !t.is_finite()) {
+        return Err(bad(&format!("times[{i}]"), "not a finite number".into()));
+    }
+    if let Some(i) = h.times.windows(2).position(|w| !(w[1] > w[0])) {
+        return Err(bad(
+            &format!("times[{}]", i + 1),
+            "frame times must be strictly increasing".into(),
+        ));
+    }
     let mut parents = Vec::with_capacity(j);
     for (i, &p) in h.parents.iter().enumerate() {
         parents.push(match p {
@@ -286,9 +295,10 @@ pub fn read(dir: &Path) -> Result<GroundTruth, IoError> {
         n,
         faces: faces.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
     };
+    // Times and points are checked above, so what is left to fail is a face index.
     sequence
         .validate()
-        .map_err(|e| IoError::format(dir.join(&files.points), "sequence", e.to_string()))?;
+        .map_err(|e| IoError::format(&faces_path, "faces", e.to_string()))?;
     let weights = SparseWeights {
         k,
         joints: weight_joints,
@@ -600,6 +610,16 @@ mod tests {
             "missing",
             |d| std::fs::remove_file(d.join("weights.f32")).unwrap(),
             "weights.f32",
+        );
+        expect_err(
+            "unsorted",
+            |d| edit_json(d, |v| v["times"] = serde_json::json!([0.5, 0.5])),
+            "ground_truth.json: times[1]",
+        );
+        expect_err(
+            "face",
+            |d| std::fs::write(d.join("faces.u32"), u32_bytes([0u32, 1, 9].into_iter())).unwrap(),
+            "faces.u32: faces",
         );
     }
 

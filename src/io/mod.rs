@@ -6,10 +6,10 @@ pub mod bvh;
 pub mod dnerf;
 pub mod gaussian_ply;
 pub mod gltf;
+pub mod ground_truth;
 pub mod mesh_seq;
 pub mod motion;
 pub mod ply;
-pub mod ground_truth;
 
 pub use atomic::write_atomic;
 pub use motion::{load_motion, LoadOptions, Motion};
@@ -20,12 +20,13 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
     /// The file could not be opened, read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Os {
         /// The file.
         path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
+        /// The OS error: shown in the message, not chained as a source, so that
+        /// `{:#}` does not print it twice.
+        error: std::io::Error,
     },
     /// The file was read but its contents are wrong; `place` says where.
     #[error("{path}: {place}: {problem}")]
@@ -56,7 +57,7 @@ impl IoError {
     pub fn os(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         IoError::Os {
             path: path.into(),
-            source,
+            error: source,
         }
     }
 }
