@@ -68,6 +68,13 @@ pub struct Args {
     /// Frames per second for --detail-from inputs that need a sampling rate.
     #[arg(long, default_value_t = 24.0)]
     pub detail_fps: f32,
+    /// PNG picture of the written GLB (re-read from the file): its mesh at the clip's start
+    /// and middle, side by side, with the skeleton drawn over it.
+    #[arg(long, requires = "glb")]
+    pub preview: Option<PathBuf>,
+    /// Width in pixels of each preview panel (height is 3/4 of it).
+    #[arg(long, default_value_t = 480)]
+    pub preview_width: u32,
 }
 
 /// Splat layout on the command line.
@@ -194,6 +201,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let (Some(path), Some(u)) = (&a.usd, &usd) {
         write_atomic(path, u.as_bytes())?;
     }
+    if let (Some(png), Some(path)) = (&a.preview, &a.glb) {
+        riggs::asset::preview::preview_file(path, &p.asset, &export, png, a.preview_width)
+            .with_context(|| format!("--preview {}", png.display()))?;
+    }
     if let (Some(times), Some(out)) = (&dump_times, &a.dump_out) {
         let d = report::dump_skinned(&p.written, times, p.diagonal);
         let text = serde_json::to_string(&d)?;
@@ -264,6 +275,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         p.percent(p.error.rmse),
         p.percent(p.error.max)
     );
+    if let Some(png) = &a.preview {
+        println!("wrote {}", png.display());
+    }
     if let Some(d) = &p.detail {
         let pct = |e: f64| 100.0 * e / d.diagonal.max(1e-30);
         println!(

@@ -71,3 +71,18 @@ def test_detail_from_a_mismatched_capture_is_refused(snake, tmp_path):
     proc = run_riggs("export", snake / "rig", "--glb", tmp_path / "x.glb", "--detail-from", other, "--morphs", "2", check=False)
     assert proc.returncode != 0 and "frames" in proc.stderr, proc.stderr
     assert not (tmp_path / "x.glb").exists()
+
+
+def test_preview_shows_the_written_asset_at_two_frames(snake, tmp_path):
+    from PIL import Image
+
+    png = tmp_path / "p.png"
+    run_riggs("export", snake / "rig", "--glb", tmp_path / "p.glb", "--preview", png, "--preview-width", "160")
+    img = np.asarray(Image.open(png).convert("RGB"), dtype=np.float64) / 255.0
+    assert img.shape == (120, 320, 3)
+    left, right = img[:, :160], img[:, 160:]
+    for half in (left, right):
+        assert (half.min(axis=-1) < 0.9).sum() > 50, "each panel should show the mesh"
+        red = (half[..., 0] > 0.7) & (half[..., 1] < 0.3)
+        assert red.sum() > 5, "each panel should show the skeleton"
+    assert np.abs(left - right).max() > 0.5, "the two frames should differ"

@@ -1,0 +1,315 @@
+//! A picture of a skinned asset: its mesh, skinned at two times, drawn side by side by the
+//! synthetic zoo's CPU rasterizer with the skeleton over it. Given the asset re-read from
+//! a written file, it shows what a user of that file gets.
+
+use crate::io::dnerf::RgbaImage;
+use crate::scene::Camera;
+use crate::synth::raster::{render, RasterOptions};
+use glam::{Vec2, Vec3};
+use riggs_exporters::SkinnedAsset;
+
+/// Why no preview could be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PreviewError {
+    /// The asset has no triangle mesh.
+    #[error("the asset has no triangle mesh to draw")]
+    NoMesh,
+    /// The panel size is out of range.
+    #[error("preview panels of {0}x{1} pixels: give 16..=4096")]
+    Size(u32, u32),
+    /// Reading the asset or writing the picture failed.
+    #[error(transparent)]
+    Io(#[from] crate::io::IoError),
+    /// The mesh-only copy could not be written.
+    #[error(transparent)]
+    Check(#[from] riggs_exporters::CheckError),
+}
+
+/// Re-reads the written `glb` (so the picture shows what a user gets) and saves its preview
+/// at its first clip's start and middle to `png`, each panel `width` x 3/4 `width`. riggs'
+/// glTF reader refuses KHR_gaussian_splatting attribute names, so for a file with splats
+/// the same asset is written once more without them (same writer, same mesh, skin and
+/// clip) to a temporary GLB beside `png`, and that file is read instead.
+pub fn preview_file(
+    glb: &std::path::Path,
+    asset: &SkinnedAsset,
+    opts: &riggs_exporters::ExportOptions,
+    png: &std::path::Path,
+    width: u32,
+) -> Result<(), PreviewError> {
+    let back = match crate::io::gltf::read(glb) {
+        Ok(b) => b,
+        Err(e) if asset.splats.is_none() || opts.splats == riggs_exporters::SplatLayout::None => {
+            return Err(e.into())
+        }
+        Err(_) => {
+            let plain = riggs_exporters::ExportOptions {
+                splats: riggs_exporters::SplatLayout::None,
+                ..*opts
+            };
+            let bytes = riggs_exporters::write_glb(asset, &plain)?;
+            let tmp = png.with_extension("mesh-only.glb");
+            crate::io::write_atomic(&tmp, &bytes)?;
+            let back = crate::io::gltf::read(&tmp);
+            // Best effort: a leftover temporary file is harmless, the error that matters is the read.
+            let _ = std::fs::remove_file(&tmp);
+            back?
+        }
+    };
+    let img = render_preview(
+        &back.asset,
+        preview_times(&back.asset),
+        width,
+        width * 3 / 4,
+    )?;
+    crate::io::dnerf::save_image(png, &img)?;
+    Ok(())
+}
+
+/// Mesh colour (straight RGB).
+const SKIN: [f32; 3] = [0.62, 0.7, 0.82];
+/// Bone colour.
+const BONE: [f32; 4] = [0.85, 0.15, 0.1, 1.0];
+
+/// The times a preview shows: the first clip's start and the middle of its range.
+pub fn preview_times(a: &SkinnedAsset) -> [f32; 2] {
+    match a.clips.first().and_then(|c| c.range()) {
+        Some((lo, hi)) => [lo, 0.5 * (lo + hi)],
+        None => [0.0, 0.0],
+    }
+}
+
+/// Draws `a`'s mesh at `times` side by side (each panel `width` x `height`), shaded, with
+/// bones (joint to parent) on top. One camera frames both poses.
+pub fn render_preview(
+    a: &SkinnedAsset,
+    times: [f32; 2],
+    width: u32,
+    height: u32,
+) -> Result<RgbaImage, PreviewError> {
+    if !(16..=4096).contains(&width) || !(16..=4096).contains(&height) {
+        return Err(PreviewError::Size(width, height));
+    }
+    let mesh = a.mesh.as_ref().ok_or(PreviewError::NoMesh)?;
+    if mesh.indices.len() < 3 {
+        return Err(PreviewError::NoMesh);
+    }
+    let clip = a.clips.first().cloned().unwrap_or_default();
+    let faces: Vec<[u32; 3]> = mesh
+        .indices
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    let poses: Vec<(Vec<Vec3>, Vec<Vec3>)> = times
+        .iter()
+        .map(|&t| {
+            let verts = a
+                .skinned_mesh(&clip, t)
+                .into_iter()
+                .map(Vec3::from)
+                .collect();
+            let joints = a
+                .world_at(&clip, t)
+                .iter()
+                .map(|m| m.w_axis.truncate().as_vec3())
+                .collect();
+            (verts, joints)
+        })
+        .collect();
+    let all: Vec<[f32; 3]> = poses
+        .iter()
+        .flat_map(|(v, _)| v.iter().map(|p| p.to_array()))
+        .collect();
+    let (lo, hi) = crate::scene::bbox(&all);
+    let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
+    let centre = 0.5 * (lo + hi);
+    let radius = (0.5 * (hi - lo).length()).max(1e-6);
+    let fov = 40f32.to_radians();
+    let aspect = width as f32 / height as f32;
+    let fit = (0.5 * fov).tan() * aspect.min(1.0);
+    let dist = 1.15 * radius / fit.max(1e-3) + radius;
+    // Three-quarter view from the front, a little above, in glTF's Y-up frame.
+    let dir = Vec3::new(0.55, 0.35, 1.0).normalize();
+    let cam = Camera::look_at(width, height, fov, centre + dist * dir, centre, Vec3::Y);
+    let colors = vec![SKIN; mesh.positions.len()];
+    let opt = RasterOptions {
+        light: dir + Vec3::new(0.0, 0.6, 0.0),
+        ..RasterOptions::default()
+    };
+    let mut out = RgbaImage {
+        width: 2 * width,
+        height,
+        pixels: vec![[1.0; 4]; (2 * width * height) as usize],
+    };
+    for (panel, (verts, joints)) in poses.iter().enumerate() {
+        let img = render(&cam, verts, &faces, &colors, &opt);
+        let x0 = panel as u32 * width;
+        for y in 0..height {
+            for x in 0..width {
+                let p = img.pixels[(y * width + x) as usize];
+                // Composite over white: the rasterizer's colours are straight.
+                let rgb = [0, 1, 2].map(|c| p[c] * p[3] + (1.0 - p[3]));
+                out.pixels[(y * 2 * width + x0 + x) as usize] = [rgb[0], rgb[1], rgb[2], 1.0];
+            }
+        }
+        let px = |p: Vec3| {
+            let (uv, d) = cam.project(p);
+            (d > 0.0).then_some(uv + Vec2::new(x0 as f32, 0.0))
+        };
+        let lo_x = x0 as f32;
+        let hi_x = (x0 + width) as f32;
+        for (j, joint) in a.joints.iter().enumerate() {
+            if let Some(p) = joint.parent {
+                if let (Some(a2), Some(b2)) = (px(joints[j]), px(joints[p])) {
+                    line(&mut out, a2, b2, lo_x, hi_x);
+                }
+            }
+            if let Some(c) = px(joints[j]) {
+                dot(&mut out, c, 2.5, lo_x, hi_x);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// A 2-pixel-wide line from `a` to `b`, clipped to the panel's columns [lo_x, hi_x).
+fn line(img: &mut RgbaImage, a: Vec2, b: Vec2, lo_x: f32, hi_x: f32) {
+    let steps = (b - a).length().ceil().max(1.0) as usize;
+    for s in 0..=steps {
+        let p = a + (b - a) * (s as f32 / steps as f32);
+        dot(img, p, 1.0, lo_x, hi_x);
+    }
+}
+
+/// A filled disc of radius `r` at `c`, clipped to the panel's columns.
+fn dot(img: &mut RgbaImage, c: Vec2, r: f32, lo_x: f32, hi_x: f32) {
+    let ri = r.ceil() as i64;
+    for dy in -ri..=ri {
+        for dx in -ri..=ri {
+            if (dx * dx + dy * dy) as f32 > r * r + 0.5 {
+                continue;
+            }
+            let (x, y) = (c.x.floor() as i64 + dx, c.y.floor() as i64 + dy);
+            if (x as f32) < lo_x || (x as f32) >= hi_x || y < 0 || y >= img.height as i64 {
+                continue;
+            }
+            img.pixels[(y as u32 * img.width + x as u32) as usize] = BONE;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use riggs_exporters::{Channel, ChannelValues, Clip, Influences, Joint, ProxyMesh, Trs};
+
+    /// A box on a two-joint chain whose second joint swings over one second.
+    fn bent_box() -> SkinnedAsset {
+        let mut positions = Vec::new();
+        for z in [0.0f32, 2.0] {
+            for (x, y) in [(-0.2, -0.2), (0.2, -0.2), (0.2, 0.2), (-0.2, 0.2)] {
+                positions.push([x, y, z]);
+            }
+        }
+        let quads = [
+            [0, 1, 2, 3],
+            [4, 7, 6, 5],
+            [0, 4, 5, 1],
+            [1, 5, 6, 2],
+            [2, 6, 7, 3],
+            [3, 7, 4, 0],
+        ];
+        let indices = quads
+            .iter()
+            .flat_map(|q| [q[0], q[1], q[2], q[0], q[2], q[3]])
+            .collect();
+        let influences = Influences {
+            k: 1,
+            joints: (0..8).map(|i| u16::from(i >= 4)).collect(),
+            weights: vec![1.0; 8],
+        };
+        let joints = vec![
+            Joint {
+                name: "a".into(),
+                parent: None,
+                rest: Trs::default(),
+            },
+            Joint {
+                name: "b".into(),
+                parent: Some(0),
+                rest: Trs {
+                    translation: [0.0, 0.0, 1.0],
+                    ..Trs::default()
+                },
+            },
+        ];
+        let (s, c) = (0.5f32.sin(), 0.5f32.cos());
+        let mut a = SkinnedAsset {
+            name: "box".into(),
+            joints,
+            inverse_binds: Vec::new(),
+            mesh: Some(ProxyMesh {
+                positions,
+                indices,
+                influences,
+                morph_targets: Vec::new(),
+            }),
+            splats: None,
+            clips: vec![Clip {
+                name: "swing".into(),
+                channels: vec![Channel {
+                    joint: 1,
+                    times: vec![0.0, 1.0],
+                    values: ChannelValues::Rotation(vec![[0.0, 0.0, 0.0, 1.0], [s, 0.0, 0.0, c]]),
+                }],
+                morph_weights: None,
+            }],
+        };
+        a.inverse_binds = a.inverse_binds_from_rest();
+        a
+    }
+
+    #[test]
+    fn two_panels_differ_and_show_bones_and_mesh() {
+        let a = bent_box();
+        let t = preview_times(&a);
+        assert_eq!(t, [0.0, 0.5]);
+        let img = render_preview(&a, [0.0, 1.0], 64, 48).unwrap();
+        assert_eq!((img.width, img.height), (128, 48));
+        let panel = |k: u32| -> Vec<[f32; 4]> {
+            (0..48)
+                .flat_map(|y| (0..64).map(move |x| (y, x)))
+                .map(|(y, x)| img.pixels[(y * 128 + k * 64 + x) as usize])
+                .collect()
+        };
+        let (left, right) = (panel(0), panel(1));
+        let count =
+            |p: &[[f32; 4]], f: &dyn Fn(&[f32; 4]) -> bool| p.iter().filter(|c| f(c)).count();
+        let is_bone = |c: &[f32; 4]| *c == BONE;
+        let is_mesh = |c: &[f32; 4]| *c != BONE && c[0] < 0.95;
+        assert!(count(&left, &is_bone) > 0 && count(&right, &is_bone) > 0);
+        assert!(
+            count(&left, &is_mesh) > 50,
+            "the mesh should cover part of the panel"
+        );
+        let diff = left.iter().zip(&right).filter(|(a, b)| a != b).count();
+        assert!(
+            diff > 20,
+            "the two poses should look different ({diff} pixels differ)"
+        );
+    }
+
+    #[test]
+    fn no_mesh_or_bad_size_is_refused() {
+        let mut a = bent_box();
+        assert!(matches!(
+            render_preview(&a, [0.0, 1.0], 8, 48),
+            Err(PreviewError::Size(8, 48))
+        ));
+        a.mesh = None;
+        assert!(matches!(
+            render_preview(&a, [0.0, 1.0], 64, 48),
+            Err(PreviewError::NoMesh)
+        ));
+    }
+}
