@@ -296,3 +296,24 @@ fn ground_truth_times_and_unreadable_split_files() {
     info_fails(&data, &["transforms_train.json"]);
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn walker_bvh_without_motion_names_the_file() {
+    let d = scratch("walker");
+    let bvh = d.join("still.bvh");
+    std::fs::write(&bvh, "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 1 Zrotation\n}\nMOTION\nFrames: 0\nFrame Time: 0.5\n").unwrap();
+    let out = d.join("out").to_string_lossy().into_owned();
+    fails_with(
+        &[
+            "synth",
+            "--creature",
+            "walker",
+            "--bvh",
+            &bvh.to_string_lossy(),
+            "--out",
+            &out,
+        ],
+        &["still.bvh", "moving frame"],
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}

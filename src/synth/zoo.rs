@@ -335,7 +335,10 @@ fn walker(path: &Path) -> Result<Creature, SynthError> {
         return Err(SynthError::MissingBvh(path.to_path_buf()));
     }
     let bvh = crate::io::bvh::read(path)?;
-    walker_from(&bvh)
+    walker_from(&bvh).map_err(|e| match e {
+        SynthError::Option(m) => SynthError::Option(format!("{}: {m}", path.display())),
+        e => e,
+    })
 }
 
 /// A body of capsules along the bones of `bvh`, scaled to 1.7 units tall and driven by it.
