@@ -50,10 +50,7 @@ fn print_text(v: &Value, indent: usize) {
 }
 
 fn describe(p: &Path) -> anyhow::Result<Value> {
-    let ext = p
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
+    let ext = riggs::io::extension(p);
     if p.is_file() {
         return match ext.as_deref() {
             Some("glb" | "gltf") => {

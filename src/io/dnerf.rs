@@ -261,7 +261,11 @@ fn read_matrix(v: Option<&Value>) -> Result<glam::Mat4, String> {
         return Err(format!("the rotation part is singular (determinant {det})"));
     }
     // Tools that write these files leave rounding noise in the last row; accept it, keep it exact.
-    if m[3].iter().zip([0.0, 0.0, 0.0, 1.0]).any(|(a, b)| (a - b).abs() > 1e-5) {
+    if m[3]
+        .iter()
+        .zip([0.0, 0.0, 0.0, 1.0])
+        .any(|(a, b)| (a - b).abs() > 1e-5)
+    {
         return Err("the last row is not (0, 0, 0, 1)".into());
     }
     let mut mat = mat;

@@ -228,31 +228,19 @@ mod tests {
         std::fs::remove_dir_all(&d).unwrap();
     }
 
+    /// A one-triangle PLY frame at height `z`.
+    fn triangle_ply(path: &Path, z: f32, face: [u32; 3]) {
+        let v = [0.0, 0.0, z, 1.0, 0.0, z, 0.0, 1.0, z];
+        ply::write(path, &["x", "y", "z"], &v, &[face]).unwrap();
+    }
+
     #[test]
     fn ply_frames_and_topology_mismatch() {
         let d = dir("ply");
-        ply::write(
-            &d.join("a1.ply"),
-            &["x", "y", "z"],
-            &[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
-            &[[0, 1, 2]],
-        )
-        .unwrap();
-        ply::write(
-            &d.join("a2.ply"),
-            &["x", "y", "z"],
-            &[0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, 1.0, 1.0],
-            &[[0, 1, 2]],
-        )
-        .unwrap();
+        triangle_ply(&d.join("a1.ply"), 0.0, [0, 1, 2]);
+        triangle_ply(&d.join("a2.ply"), 1.0, [0, 1, 2]);
         assert_eq!(read(&d, 24.0).unwrap().frames(), 2);
-        ply::write(
-            &d.join("a3.ply"),
-            &["x", "y", "z"],
-            &[0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, 1.0, 1.0],
-            &[[0, 2, 1]],
-        )
-        .unwrap();
+        triangle_ply(&d.join("a3.ply"), 1.0, [0, 2, 1]);
         assert!(read(&d, 24.0).unwrap_err().to_string().contains("a3.ply"));
         std::fs::remove_dir_all(&d).unwrap();
     }

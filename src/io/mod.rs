@@ -14,7 +14,14 @@ pub mod ply;
 pub use atomic::write_atomic;
 pub use motion::{load_motion, LoadOptions, Motion};
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// The file's extension in lower case ("glb" for `A.GLB`), which picks its reader.
+pub fn extension(path: &Path) -> Option<String> {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+}
 
 /// Any failure to read or write an input or output file.
 #[derive(Debug, thiserror::Error)]

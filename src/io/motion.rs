@@ -39,10 +39,7 @@ impl Default for LoadOptions {
 /// Reads a glTF/GLB, a ground-truth folder (or a synth dataset with `gt/`), a folder of
 /// mesh frames, a folder of Gaussian PLY frames or a single Gaussian PLY.
 pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
+    let ext = super::extension(path);
     if path.is_file() {
         return match ext.as_deref() {
             Some("glb" | "gltf") => {
