@@ -95,8 +95,8 @@ impl Default for TrainConfig {
         TrainConfig {
             iterations: 6000,
             nodes: 512,
-            init_gaussians: 20_000,
-            max_gaussians: 60_000,
+            init_gaussians: 8000,
+            max_gaussians: 25_000,
             mlp_width: 128,
             mlp_depth: 6,
             pos_freqs: 10,
@@ -130,8 +130,9 @@ impl TrainConfig {
         TrainConfig {
             iterations: 1500,
             nodes: 256,
-            init_gaussians: 8000,
-            max_gaussians: 20_000,
+            // The CPU renderer is ~90% of an iteration and scales with the Gaussian count.
+            init_gaussians: 3000,
+            max_gaussians: 8000,
             mlp_width: 64,
             mlp_depth: 4,
             pos_freqs: 8,

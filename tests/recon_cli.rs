@@ -1,0 +1,168 @@
+//! `riggs reconstruct` and `riggs run` on a tiny synthetic video (32x32, a few iterations):
+//! the metrics JSON has its keys, the asset files exist, bad input fails before training.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn riggs(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_riggs"))
+        .arg("-q")
+        .args(args)
+        .output()
+        .expect("riggs runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("riggs-recon-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn synth(dir: &Path) {
+    let d = dir.to_string_lossy();
+    let o = riggs(&[
+        "synth",
+        "--creature",
+        "snake",
+        "--frames",
+        "8",
+        "--size",
+        "32",
+        "--out",
+        &d,
+    ]);
+    assert!(
+        o.status.success(),
+        "synth: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn run_writes_asset_and_metrics() {
+    let root = tmp("run");
+    let data = root.join("data");
+    synth(&data);
+    let out = root.join("out");
+    let o = riggs(&[
+        "run",
+        &data.to_string_lossy(),
+        "--out",
+        &out.to_string_lossy(),
+        "--quick",
+        "--iterations",
+        "20",
+        "--json",
+    ]);
+    assert!(
+        o.status.success(),
+        "run: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let line = stdout.lines().last().expect("a JSON line");
+    let v: serde_json::Value = serde_json::from_str(line).expect("JSON");
+    for k in [
+        "psnr_nodes",
+        "ssim_nodes",
+        "psnr_skinned",
+        "ssim_skinned",
+        "joints",
+        "cd_j2j_pct",
+        "seconds",
+    ] {
+        assert!(v.get(k).is_some(), "metrics lack {k}: {v}");
+    }
+    assert!(v["psnr_nodes"].as_f64().unwrap() > 10.0, "{v}");
+    assert!(v["joints"].as_u64().unwrap() >= 1);
+    assert!(
+        v["cd_j2j_pct"].as_f64().is_some(),
+        "synthetic data has ground truth: {v}"
+    );
+    for f in [
+        "asset.glb",
+        "asset.usda",
+        "metrics.json",
+        "recon/checkpoint.bin",
+        "recon/recon.json",
+        "recon/test_0.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // Resuming a finished run trains nothing more and reports the same iteration count.
+    let o = riggs(&[
+        "reconstruct",
+        &data.to_string_lossy(),
+        "--out",
+        &out.join("recon").to_string_lossy(),
+        "--quick",
+        "--iterations",
+        "20",
+        "--resume",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
+    assert_eq!(v["iterations"], 20);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Rewrites the training split's times with `f`.
+fn edit_times(data: &Path, f: impl Fn(usize, f64) -> f64) {
+    let p = data.join("transforms_train.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    for (i, fr) in v["frames"].as_array_mut().unwrap().iter_mut().enumerate() {
+        let t = fr["time"].as_f64().unwrap();
+        fr["time"] = serde_json::json!(f(i, t));
+    }
+    std::fs::write(&p, serde_json::to_vec(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn bad_input_fails_before_training() {
+    let root = tmp("bad");
+    let data = root.join("data");
+    synth(&data);
+    let recon = |out: &str| {
+        riggs(&[
+            "reconstruct",
+            &data.to_string_lossy(),
+            "--out",
+            &root.join(out).to_string_lossy(),
+            "--quick",
+            "--iterations",
+            "5",
+        ])
+    };
+    edit_times(&data, |i, t| if i == 1 { 0.9 } else { t });
+    let o = recon("a");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("sorted"), "{e}");
+    assert!(
+        !root.join("a/checkpoint.bin").exists(),
+        "training started on bad input"
+    );
+    edit_times(&data, |i, t| if i == 1 { 1.5 } else { t });
+    let o = recon("b");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{e}");
+    let missing = riggs(&[
+        "reconstruct",
+        &root.join("nope").to_string_lossy(),
+        "--out",
+        &root.join("c").to_string_lossy(),
+    ]);
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("nope"));
+    let o = riggs(&[
+        "reconstruct",
+        &data.to_string_lossy(),
+        "--out",
+        &root.join("d").to_string_lossy(),
+        "--iterations",
+        "0",
+    ]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("at least 1"));
+    std::fs::remove_dir_all(&root).unwrap();
+}
