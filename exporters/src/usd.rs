@@ -394,13 +394,11 @@ fn join(items: impl Iterator<Item = String>) -> String {
     items.collect::<Vec<_>>().join(", ")
 }
 
+/// Shortest text that reads back as exactly `v` (zmij, the formatter serde_json uses:
+/// several times faster than `Display` for floats, which dominates the splat arrays).
 fn num(s: &mut String, v: f32) {
-    let a = v.abs();
-    if v != 0.0 && !(1e-4..1e7).contains(&a) {
-        let _ = write!(s, "{v:e}");
-    } else {
-        let _ = write!(s, "{v}");
-    }
+    let mut b = zmij::Buffer::new();
+    s.push_str(b.format(v));
 }
 
 fn tuple(s: &mut String, v: &[f32]) {
@@ -546,7 +544,7 @@ mod tests {
         let rot = u.split("quatf[] rotations.timeSamples").nth(1).unwrap();
         assert!(rot
             .trim_start()
-            .starts_with("= {\n            0: [(1, 0, 0, 0), (1, 0, 0, 0)]"));
+            .starts_with("= {\n            0: [(1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)]"));
     }
 
     #[test]
