@@ -19,6 +19,8 @@ pub enum Bench {
     Export(ExportArgs),
     /// Renderer forward and backward ms per frame over image and scene sizes and CPU threads.
     Render(super::render::BenchArgs),
+    /// Motion-MLP forward + backward ms over widths 64/128/256 and depths 2/4/8.
+    Mlp(super::reconstruct::MlpBenchArgs),
     /// Rigging time, memory and error over 1k-100k elements x 20-200 frames and solver effort, plus the glTF assets.
     Rig(super::rig::BenchArgs),
 }
@@ -46,6 +48,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Bench::Export(e) => export(e),
         Bench::Render(r) => super::render::bench(r),
         Bench::Rig(r) => super::rig::bench(r),
+        Bench::Mlp(m) => super::reconstruct::bench_mlp(m),
     }
 }
 

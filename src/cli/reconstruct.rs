@@ -195,3 +195,35 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// Arguments of `riggs bench mlp`.
+#[derive(clap::Args)]
+pub struct MlpBenchArgs {
+    /// Rows per batch (4096: the figure; 512: one time of the default node count).
+    #[arg(long, default_value_t = 4096)]
+    pub batch: usize,
+    /// Repetitions (the best is reported).
+    #[arg(long, default_value_t = 10)]
+    pub reps: usize,
+}
+
+/// Prints forward + backward milliseconds of the motion MLP over widths and depths.
+pub fn bench_mlp(a: MlpBenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        a.batch >= 1 && a.reps >= 1,
+        "--batch and --reps must be at least 1"
+    );
+    println!(
+        "{:>6} {:>6} {:>8} {:>10}",
+        "width", "depth", "params", "fwd+bwd ms"
+    );
+    for depth in [2usize, 4, 8] {
+        for width in [64usize, 128, 256] {
+            let c = riggs::recon::model::mlp_config(10, 6, width, depth);
+            let params = riggs::recon::mlp::Mlp::new(c.clone(), 0).num_params();
+            let ms = riggs::recon::mlp::time_forward_backward(&c, a.batch, a.reps);
+            println!("{width:>6} {depth:>6} {params:>8} {ms:>10.2}");
+        }
+    }
+    Ok(())
+}
