@@ -165,6 +165,12 @@ pub struct BenchArgs {
     /// Anisotropic Gaussians instead of isotropic ones.
     #[arg(long)]
     pub anisotropic: bool,
+    /// Skip the CPU rows.
+    #[arg(long)]
+    pub no_cpu: bool,
+    /// Skip the wgpu rows.
+    #[arg(long)]
+    pub no_wgpu: bool,
     /// Print one JSON object per row instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -240,6 +246,19 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
             );
         }
     };
-    rbench::run_cpu(&cfg, print)?;
+    if !a.no_cpu {
+        rbench::run_cpu(&cfg, print)?;
+    }
+    if !a.no_wgpu {
+        match render::gpu::Gpu::new()? {
+            Some(gpu) => {
+                if !a.json {
+                    println!("wgpu adapter: {}", gpu.adapter);
+                }
+                rbench::run_wgpu(&cfg, &gpu, print)?;
+            }
+            None => eprintln!("no wgpu adapter: wgpu rows skipped"),
+        }
+    }
     Ok(())
 }

@@ -36,7 +36,7 @@ pub struct Row {
     pub height: u32,
     /// Gaussians in the scene.
     pub gaussians: usize,
-    /// Backend: "cpu" (the only one so far).
+    /// Backend: "cpu" or "wgpu".
     pub backend: &'static str,
     /// CPU threads.
     pub threads: usize,
@@ -192,6 +192,53 @@ pub fn run_cpu(cfg: &Config, mut row: impl FnMut(Row)) -> Result<(), RenderError
                     peak_fraction: gflops / machine_peak_flops(threads),
                 });
             }
+        }
+    }
+    Ok(())
+}
+
+/// Times the wgpu backend (projection and binning on the CPU's threads, blend on the
+/// adapter) for every image and scene size, calling `row` as each finishes.
+pub fn run_wgpu(
+    cfg: &Config,
+    gpu: &super::gpu::Gpu,
+    mut row: impl FnMut(Row),
+) -> Result<(), RenderError> {
+    for &n in &cfg.gaussians {
+        let params = scene(n, cfg.anisotropic, cfg.sh_degree, 1);
+        for &size in &cfg.sizes {
+            let cam = camera(size);
+            let bg = [1.0f32; 3];
+            let npix = (size * size) as usize;
+            let d_rgb = vec![[1.0f32, -0.5, 0.25]; npix];
+            let d_alpha = vec![0.1f32; npix];
+            reset_peak();
+            let out = gpu.forward(&params, &cam, bg)?;
+            gpu.backward(&params, &cam, &out, &d_rgb, &d_alpha)?;
+            let (mut f, mut b) = (Vec::new(), Vec::new());
+            for _ in 0..cfg.repeats.max(1) {
+                let t0 = Instant::now();
+                let out = gpu.forward(&params, &cam, bg)?;
+                f.push(t0.elapsed().as_secs_f64() * 1e3);
+                let t0 = Instant::now();
+                gpu.backward(&params, &cam, &out, &d_rgb, &d_alpha)?;
+                b.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+            row(Row {
+                width: size,
+                height: size,
+                gaussians: n,
+                backend: "wgpu",
+                threads: rayon::current_num_threads(),
+                forward_ms: median(f),
+                backward_ms: median(b),
+                peak_mib: peak_mib(),
+                project_ms: 0.0,
+                bin_ms: 0.0,
+                blend_ms: 0.0,
+                blend_evals: 0,
+                peak_fraction: 0.0,
+            });
         }
     }
     Ok(())

@@ -14,6 +14,23 @@ const L: usize = 8;
 const Q: usize = (TILE * TILE) as usize / L;
 type Lanes = [f32; L];
 
+/// How many list entries ahead the loops prefetch splats (lists are in depth order, so
+/// their splats are scattered in memory).
+const AHEAD: usize = 8;
+
+/// Asks the CPU to start loading `s` into the cache.
+#[inline(always)]
+fn prefetch<T>(s: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: prefetching is a hint; it never faults or changes memory.
+    unsafe {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        _mm_prefetch::<_MM_HINT_T0>((s as *const T).cast());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = s;
+}
+
 /// Per-pixel state of a tile, chunk-major (`q = row * 2 + half`).
 struct Tile {
     t: [Lanes; Q],
@@ -108,6 +125,9 @@ fn forward_tile_body(
     let mut killed = [0.0f32; L];
     let mut evals = [0.0f32; L];
     for (j, &g) in list.iter().enumerate() {
+        if let Some(&next) = list.get(j + AHEAD) {
+            prefetch(&splats[next as usize]);
+        }
         let s = &splats[g as usize];
         let (lx0, lx1, ly0, ly1) = clip(&s.rect, x0, y0, tw, th);
         let [ca, cbx, cc] = s.conic;
@@ -124,9 +144,9 @@ fn forward_tile_body(
                 let dy = s.xy[1] - ((y0 as usize + ly) as f32 + 0.5);
                 let bdy = cbx * dy;
                 let cdy = 0.5 * cc * dy * dy;
-                let [cr, cg, cb, cd] = &mut st.col;
-                let (cr, cg, cb, cd) = (&mut cr[q], &mut cg[q], &mut cb[q], &mut cd[q]);
-                let (t, last, live) = (&mut st.t[q], &mut st.last[q], &mut st.live[q]);
+                // Copies: locals cannot alias, so the chunk loop vectorises.
+                let [mut cr, mut cg, mut cb, mut cd] = [0, 1, 2, 3].map(|c| st.col[c][q]);
+                let (mut t, mut last, mut live) = (st.t[q], st.last[q], st.live[q]);
                 for k in 0..L {
                     let inside = cm[k] * live[k];
                     let dx = s.xy[0] - px[k];
@@ -152,6 +172,10 @@ fn forward_tile_body(
                     killed[k] += kill;
                     evals[k] += inside;
                 }
+                for (c, v) in st.col.iter_mut().zip([cr, cg, cb, cd]) {
+                    c[q] = v;
+                }
+                (st.t[q], st.last[q], st.live[q]) = (t, last, live);
             }
         }
         if killed.iter().sum::<f32>() >= total {
@@ -271,29 +295,33 @@ fn backward_tile_body(
     }
     let px = centres(x0);
     for j in (0..max_last as usize).rev() {
+        if j >= AHEAD {
+            prefetch(&splats[list[j - AHEAD] as usize]);
+        }
         let s = &splats[list[j] as usize];
         let (lx0, lx1, ly0, ly1) = clip(&s.rect, x0, y0, tw, th);
         let [ca, cbx, cc] = s.conic;
         let ha = 0.5 * ca;
         let ju = j as f32;
         // Per-lane partial sums, summed over the 16 lanes in order at the end.
-        let mut lanes = [[[0.0f32; L]; 2]; 9];
+        let mut lanes = [[[0.0f32; L]; 9]; 2];
         for half in 0..2 {
             if lx1 <= half * L || lx0 >= (half + 1) * L {
                 continue;
             }
             let cm = cols(half, lx0, lx1);
             let px = &px[half];
+            let mut ln = [[0.0f32; L]; 9];
             for ly in ly0..ly1 {
                 let q = ly * 2 + half;
                 let dy = s.xy[1] - ((y0 as usize + ly) as f32 + 0.5);
                 let bdy = cbx * dy;
                 let cdy = 0.5 * cc * dy * dy;
-                let [acc0, acc1, acc2] = &mut st.acc;
-                let (acc0, acc1, acc2) = (&mut acc0[q], &mut acc1[q], &mut acc2[q]);
-                let t = &mut st.t[q];
-                let (tfin, da, last) = (&st.tfin[q], &st.da[q], &st.last[q]);
-                let (dc0, dc1, dc2) = (&st.dc[0][q], &st.dc[1][q], &st.dc[2][q]);
+                // Copies: locals cannot alias, so the chunk loop vectorises.
+                let [mut acc0, mut acc1, mut acc2] = [0, 1, 2].map(|c| st.acc[c][q]);
+                let mut t = st.t[q];
+                let (tfin, da, last) = (st.tfin[q], st.da[q], st.last[q]);
+                let [dc0, dc1, dc2] = [0, 1, 2].map(|c| st.dc[c][q]);
                 for k in 0..L {
                     let dx = s.xy[0] - px[k];
                     let power = (ha * dx + bdy) * dx + cdy;
@@ -313,9 +341,9 @@ fn backward_tile_body(
                             + (s.color[1] - acc1[k]) * dc1[k]
                             + (s.color[2] - acc2[k]) * dc2[k]);
                     let wk = if ok { wgt } else { 0.0 };
-                    lanes[6][half][k] += wk * dc0[k];
-                    lanes[7][half][k] += wk * dc1[k];
-                    lanes[8][half][k] += wk * dc2[k];
+                    ln[6][k] += wk * dc0[k];
+                    ln[7][k] += wk * dc1[k];
+                    ln[8][k] += wk * dc2[k];
                     let n0 = a * s.color[0] + (1.0 - a) * acc0[k];
                     let n1 = a * s.color[1] + (1.0 - a) * acc1[k];
                     let n2 = a * s.color[2] + (1.0 - a) * acc2[k];
@@ -324,21 +352,26 @@ fn backward_tile_body(
                     acc2[k] = if ok { n2 } else { acc2[k] };
                     t[k] = if ok { ti } else { t[k] };
                     let dl = if ok & (raw <= amax) { dl_da } else { 0.0 };
-                    lanes[5][half][k] += gauss * dl;
+                    ln[5][k] += gauss * dl;
                     let dp = -a * dl;
-                    lanes[0][half][k] += dp * (ca * dx + bdy);
-                    lanes[1][half][k] += dp * (cbx * dx + cc * dy);
-                    lanes[2][half][k] += dp * 0.5 * dx * dx;
-                    lanes[3][half][k] += dp * dx * dy;
-                    lanes[4][half][k] += dp * 0.5 * dy * dy;
+                    ln[0][k] += dp * (ca * dx + bdy);
+                    ln[1][k] += dp * (cbx * dx + cc * dy);
+                    ln[2][k] += dp * 0.5 * dx * dx;
+                    ln[3][k] += dp * dx * dy;
+                    ln[4][k] += dp * 0.5 * dy * dy;
                 }
+                for (c, v) in st.acc.iter_mut().zip([acc0, acc1, acc2]) {
+                    c[q] = v;
+                }
+                st.t[q] = t;
             }
+            lanes[half] = ln;
         }
         let mut g = [0.0f32; 9];
-        for k in 0..9 {
-            for half in &lanes[k] {
-                for v in half {
-                    g[k] += v;
+        for (k, gk) in g.iter_mut().enumerate() {
+            for half in &lanes {
+                for v in &half[k] {
+                    *gk += v;
                 }
             }
         }
