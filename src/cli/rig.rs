@@ -29,6 +29,15 @@ pub struct Args {
     /// Print the metrics as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Most elements the poses are fitted on (an even spread; 0: all).
+    #[arg(long, default_value_t = 2000)]
+    pub pose_elements: usize,
+    /// Pivot refinement rounds (0: keep the medial pivots).
+    #[arg(long, default_value_t = 3)]
+    pub refine_rounds: usize,
+    /// Relative RMSE increase that merging bones may cost (plus 0.02 % of the diagonal).
+    #[arg(long, default_value_t = 0.05)]
+    pub merge_rel: f64,
 }
 
 /// Runs `riggs rig`.
@@ -49,6 +58,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut o = RigOptions::default();
     o.fit.k = a.k;
     o.fit.iters = a.iters;
+    o.fit.pose_elements = a.pose_elements;
+    o.refine_rounds = a.refine_rounds;
+    anyhow::ensure!(
+        a.merge_rel.is_finite() && a.merge_rel >= 0.0,
+        "--merge-rel {} must be a number >= 0",
+        a.merge_rel
+    );
+    o.merge_rel = a.merge_rel;
     let res = rig_motion(&m.sequence, None, None, m.gaussians.clone(), &o)
         .with_context(|| format!("{}: cannot rig", a.input.display()))?;
     let mut metrics = res.metrics;

@@ -166,6 +166,8 @@ pub struct FitOptions {
     pub hard_init: bool,
     /// Candidate bones per element beyond k.
     pub extra_candidates: usize,
+    /// Most elements the poses are fitted on (an even spread of them; 0: all).
+    pub pose_elements: usize,
 }
 
 impl Default for FitOptions {
@@ -179,6 +181,7 @@ impl Default for FitOptions {
             ridge: 1e-4,
             extra_candidates: 3,
             hard_init: true,
+            pose_elements: 2000,
         }
     }
 }
@@ -800,8 +803,28 @@ pub fn fit(
     if w.k != o.k {
         w = widen(&w, o.k);
     }
-    let mut poses = vec![Pose::identity(b.len()); targets.len()];
-    for _ in 0..o.iters.max(1) {
+    let poses = vec![Pose::identity(b.len()); targets.len()];
+    fit_warm(b, rest, targets, o, diag, w, poses, o.iters)
+}
+
+/// Continues an alternating fit from `w` and `poses` (for example after the skeleton's
+/// pivots moved or bones merged): `iters` rounds of poses then weights, then final poses.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_warm(
+    b: &Bones,
+    rest: &[DVec3],
+    targets: &[&[[f32; 3]]],
+    o: &FitOptions,
+    diag: f64,
+    mut w: Weights,
+    mut poses: Vec<Pose>,
+    iters: usize,
+) -> (Weights, Vec<Pose>) {
+    let cand = candidates(b, rest, o.k + o.extra_candidates);
+    if w.k != o.k {
+        w = widen(&w, o.k);
+    }
+    for _ in 0..iters.max(1) {
         let pb = Problem::new(b, rest, &w);
         poses = fit_poses(&pb, targets, &poses, o);
         w = fit_weights(b, rest, &cand, targets, &poses, o, diag);

@@ -21,6 +21,7 @@ use crate::scene::{Animation, Gaussians, GroundTruth, Sequence, Skeleton, Sparse
 use fit::{Bones, FitOptions, Pose};
 use glam::DVec3;
 use math::v;
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// Why rigging could not run.
@@ -40,11 +41,17 @@ pub struct RigOptions {
     pub skeleton: skeleton::SkeletonOptions,
     /// Medial contraction for dense input.
     pub contract: candidates::ContractOptions,
-    /// A bone whose rotation relative to its parent moves its elements less than this
-    /// fraction of the diagonal in every frame is merged.
+    /// Bones merge while the fitting RMSE stays under `(1 + merge_rel)` times the unmerged
+    /// fit's plus this fraction of the diagonal.
     pub merge_tol: f64,
-    /// Move pivot joints to where the motion says the bones meet (one extra fit).
+    /// Relative part of the merge tolerance (see `merge_tol`).
+    pub merge_rel: f64,
+    /// Move pivot joints to where the motion says the bones meet.
     pub refine_joints: bool,
+    /// Pivot refinement rounds (each kept only when it lowers the error).
+    pub refine_rounds: usize,
+    /// Outer iterations of the warm refit after each refinement round and after merging.
+    pub refine_iters: usize,
     /// Leave every n-th frame out of the fit to measure interpolation error (0: none).
     pub holdout_every: usize,
 }
@@ -55,8 +62,11 @@ impl Default for RigOptions {
             fit: FitOptions::default(),
             skeleton: skeleton::SkeletonOptions::default(),
             contract: candidates::ContractOptions::default(),
-            merge_tol: 2e-3,
+            merge_tol: 2e-4,
+            merge_rel: 0.05,
             refine_joints: true,
+            refine_rounds: 3,
+            refine_iters: 2,
             holdout_every: 5,
         }
     }
@@ -209,40 +219,82 @@ pub fn rig_motion(
     let joints_before_merge = bones.len();
     step("skeleton", &mut lap);
 
-    let targets: Vec<&[[f32; 3]]> = train.iter().map(|&f| seq.frame(f)).collect();
-    let (mut w, mut poses) = fit::fit(&bones, &rest, &targets, &o.fit, scale);
+    // Poses (and the weights they need) are fitted on a spread subset of the elements;
+    // the weights of all elements are solved once at the end against those poses.
+    let sub = Subset::new(&rest, seq, &train, o.fit.pose_elements);
+    let targets = sub.targets();
+    let (mut w, mut poses) = fit::fit(&bones, &sub.rest, &targets, &o.fit, scale);
+    let mut err = fit::rmse(&bones, &sub.rest, &w, &targets, &poses);
     if o.refine_joints && bones.len() > 1 {
-        // Pivots from the motion; kept only when they lower the fitting error.
-        let refined = fit::refine_joints(&bones, &rest, &w, &targets);
-        let (w2, p2) = fit::fit(&refined, &rest, &targets, &o.fit, scale);
-        if fit::rmse(&refined, &rest, &w2, &targets, &p2)
-            < fit::rmse(&bones, &rest, &w, &targets, &poses)
-        {
-            bones = refined;
-            w = w2;
-            poses = p2;
+        // Pivots from the motion, iterated; each round is kept only when it lowers the error.
+        for _ in 0..o.refine_rounds {
+            let refined = fit::refine_joints(&bones, &sub.rest, &w, &targets);
+            let (w2, p2) = fit::fit_warm(
+                &refined,
+                &sub.rest,
+                &targets,
+                &o.fit,
+                scale,
+                w.clone(),
+                poses.clone(),
+                o.refine_iters,
+            );
+            let e2 = fit::rmse(&refined, &sub.rest, &w2, &targets, &p2);
+            if e2 >= err {
+                break;
+            }
+            (bones, w, poses, err) = (refined, w2, p2, e2);
         }
     }
     step("fit", &mut lap);
+    // Greedy merging: the structurally allowed merge that raises the error least, while the
+    // error stays within the tolerance of the unmerged fit.
+    let limit = err * (1.0 + o.merge_rel) + o.merge_tol * scale;
     let mut merged = false;
-    while let Some((nb, map, gone)) =
-        merge::merge_once(&bones, &rest, &w, &poses, o.merge_tol * scale)
-    {
-        poses = remap_poses(&bones, &nb, &map, gone, &poses);
-        w = merge::remap_weights(&w, &map);
-        bones = nb;
-        merged = true;
+    loop {
+        let best = (0..bones.len())
+            .into_par_iter()
+            .filter_map(|j| merge::merge_at(&bones, j))
+            .map(|(nb, map, gone)| {
+                let p2 = remap_poses(&bones, &nb, &map, gone, &poses);
+                let w2 = merge::remap_weights(&w, &map);
+                let e = fit::rmse(&nb, &sub.rest, &w2, &targets, &p2);
+                (e, nb, w2, p2)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        match best {
+            Some((e, nb, w2, p2)) if e <= limit => {
+                (bones, w, poses) = (nb, w2, p2);
+                merged = true;
+            }
+            _ => break,
+        }
     }
     if merged {
-        let (w2, p2) = fit::fit(&bones, &rest, &targets, &o.fit, scale);
-        w = w2;
-        poses = p2;
+        (w, poses) = fit::fit_warm(
+            &bones,
+            &sub.rest,
+            &targets,
+            &o.fit,
+            scale,
+            w,
+            poses,
+            o.refine_iters,
+        );
+    }
+    // Weights of every element against the fitted poses (the subset's rows are unchanged:
+    // each row depends only on its element, the bones and the poses).
+    if sub.idx.len() < rest.len() {
+        let all_targets: Vec<&[[f32; 3]]> = train.iter().map(|&f| seq.frame(f)).collect();
+        let cand = fit::candidates(&bones, &rest, o.fit.k + o.fit.extra_candidates);
+        w = fit::fit_weights(&bones, &rest, &cand, &all_targets, &poses, &o.fit, scale);
     }
     step("merge+refit", &mut lap);
 
     // Held-out frames: poses interpolated between the fitted neighbours, then fitted
     // directly (same weights) for the rig itself.
-    let pb = fit::Problem::new(&bones, &rest, &w);
+    let w_sub = sub.weights(&w);
+    let pb = fit::Problem::new(&bones, &sub.rest, &w_sub);
     let mut all: Vec<Option<Pose>> = vec![None; t_all];
     for (p, &f) in poses.iter().zip(&train) {
         all[f] = Some(p.clone());
@@ -280,7 +332,7 @@ pub fn rig_motion(
         held_err += e * e;
         held_n += 1;
         let fitted = pb.fit_frame(
-            seq.frame(f),
+            &sub.frame(seq.frame(f)),
             &ip,
             &ip.local,
             o.fit.smooth,
@@ -342,6 +394,61 @@ pub fn rig_motion(
         metrics,
         nodes: node_rest,
     })
+}
+
+/// The elements the poses are fitted on: all of them, or an even spread when there are more.
+struct Subset {
+    /// Chosen element indices.
+    idx: Vec<usize>,
+    /// Their rest positions.
+    rest: Vec<DVec3>,
+    /// Their positions in the training frames.
+    frames: Vec<Vec<[f32; 3]>>,
+}
+
+impl Subset {
+    /// Every `ceil(n / max)`-th element (element order follows the surface or the
+    /// reconstruction's nodes, so a stride spreads the subset over the object).
+    fn new(rest: &[DVec3], seq: &Sequence, train: &[usize], max: usize) -> Subset {
+        let n = rest.len();
+        let stride = if max == 0 { 1 } else { n.div_ceil(max).max(1) };
+        let idx: Vec<usize> = (0..n).step_by(stride).collect();
+        Subset {
+            rest: idx.iter().map(|&i| rest[i]).collect(),
+            frames: train
+                .iter()
+                .map(|&f| {
+                    let fr = seq.frame(f);
+                    idx.iter().map(|&i| fr[i]).collect()
+                })
+                .collect(),
+            idx,
+        }
+    }
+    /// The training frames restricted to the subset.
+    fn targets(&self) -> Vec<&[[f32; 3]]> {
+        self.frames.iter().map(|f| f.as_slice()).collect()
+    }
+    /// One frame restricted to the subset.
+    fn frame(&self, frame: &[[f32; 3]]) -> Vec<[f32; 3]> {
+        self.idx.iter().map(|&i| frame[i]).collect()
+    }
+    /// Weight rows of the subset.
+    fn weights(&self, w: &fit::Weights) -> fit::Weights {
+        fit::Weights {
+            k: w.k,
+            bone: self
+                .idx
+                .iter()
+                .flat_map(|&i| w.bone[i * w.k..(i + 1) * w.k].to_vec())
+                .collect(),
+            w: self
+                .idx
+                .iter()
+                .flat_map(|&i| w.w[i * w.k..(i + 1) * w.k].to_vec())
+                .collect(),
+        }
+    }
 }
 
 /// Carries poses over a merge: world transforms of the kept bones stay, locals are re-derived.
