@@ -31,6 +31,24 @@ fn prefetch<T>(s: &T) {
     let _ = s;
 }
 
+/// Whether the 8 pixel centres from `c0` on a row can reach alpha 1/255: where
+/// `power = ha dx^2 + bdy dx + cdy` (with `dx = x - centre`) is at most `pmax`, widened by
+/// a pixel, so that a chunk skipped is one the loops would leave unchanged.
+#[inline(always)]
+fn row_hits(x: f32, ha: f32, bdy: f32, cdy: f32, c0: f32, pmax: f32) -> bool {
+    let disc = bdy * bdy - 4.0 * ha * (cdy - pmax);
+    if !(ha > 0.0) || !disc.is_finite() || !pmax.is_finite() {
+        return true;
+    }
+    if disc < 0.0 {
+        return false;
+    }
+    let r = disc.sqrt();
+    let (d0, d1) = ((-bdy - r) / (2.0 * ha), (-bdy + r) / (2.0 * ha));
+    let (lo, hi) = (x - d1 - 1.0, x - d0 + 1.0);
+    !(lo > c0 + (L - 1) as f32 || hi < c0)
+}
+
 /// Per-pixel state of a tile, chunk-major (`q = row * 2 + half`).
 struct Tile {
     t: [Lanes; Q],
@@ -132,6 +150,7 @@ fn forward_tile_body(
         let (lx0, lx1, ly0, ly1) = clip(&s.rect, x0, y0, tw, th);
         let [ca, cbx, cc] = s.conic;
         let ha = 0.5 * ca;
+        let pmax = (s.opacity / ALPHA_MIN as f32).ln() + 0.01;
         let jj = j as f32 + 1.0;
         for half in 0..2 {
             if lx1 <= half * L || lx0 >= (half + 1) * L {
@@ -144,6 +163,9 @@ fn forward_tile_body(
                 let dy = s.xy[1] - ((y0 as usize + ly) as f32 + 0.5);
                 let bdy = cbx * dy;
                 let cdy = 0.5 * cc * dy * dy;
+                if !row_hits(s.xy[0], ha, bdy, cdy, px[0], pmax) {
+                    continue;
+                }
                 // Copies: locals cannot alias, so the chunk loop vectorises.
                 let [mut cr, mut cg, mut cb, mut cd] = [0, 1, 2, 3].map(|c| st.col[c][q]);
                 let (mut t, mut last, mut live) = (st.t[q], st.last[q], st.live[q]);
@@ -302,6 +324,7 @@ fn backward_tile_body(
         let (lx0, lx1, ly0, ly1) = clip(&s.rect, x0, y0, tw, th);
         let [ca, cbx, cc] = s.conic;
         let ha = 0.5 * ca;
+        let pmax = (s.opacity / ALPHA_MIN as f32).ln() + 0.01;
         let ju = j as f32;
         // Per-lane partial sums, summed over the 16 lanes in order at the end.
         let mut lanes = [[[0.0f32; L]; 9]; 2];
@@ -317,6 +340,9 @@ fn backward_tile_body(
                 let dy = s.xy[1] - ((y0 as usize + ly) as f32 + 0.5);
                 let bdy = cbx * dy;
                 let cdy = 0.5 * cc * dy * dy;
+                if !row_hits(s.xy[0], ha, bdy, cdy, px[0], pmax) {
+                    continue;
+                }
                 // Copies: locals cannot alias, so the chunk loop vectorises.
                 let [mut acc0, mut acc1, mut acc2] = [0, 1, 2].map(|c| st.acc[c][q]);
                 let mut t = st.t[q];
