@@ -49,8 +49,7 @@ pub fn read(path: &Path) -> Result<GltfAsset, IoError> {
         ));
     }
     let bytes = std::fs::read(path).map_err(|e| IoError::os(path, e))?;
-    let gltf = gltf::Gltf::from_slice(&bytes)
-        .map_err(|e| IoError::format(path, "document", e.to_string()))?;
+    let gltf = parse_document(path, &bytes)?;
     let buffers = load_buffers(path, &gltf)?;
     Reader {
         path,
@@ -59,6 +58,50 @@ pub fn read(path: &Path) -> Result<GltfAsset, IoError> {
         notes: Vec::new(),
     }
     .read()
+}
+
+/// Parses and validates the document. `KHR_gaussian_splatting:*` attributes are not
+/// glTF semantics the validating parser knows, so they are renamed to the `_`-prefixed
+/// custom form first; riggs reads skinned triangles and skips the splat primitives.
+fn parse_document(path: &Path, bytes: &[u8]) -> Result<gltf::Gltf, IoError> {
+    let doc_err = |e: String| IoError::format(path, "document", e);
+    let (json, blob) = if bytes.starts_with(b"glTF") {
+        let glb = gltf::binary::Glb::from_slice(bytes).map_err(|e| doc_err(e.to_string()))?;
+        (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
+    } else {
+        (bytes.to_vec(), None)
+    };
+    let mut value: serde_json::Value = serde_json::from_slice(&json).map_err(|e| {
+        IoError::format(
+            path,
+            format!("document, JSON line {} column {}", e.line(), e.column()),
+            e.to_string(),
+        )
+    })?;
+    if let Some(meshes) = value.get_mut("meshes").and_then(|m| m.as_array_mut()) {
+        for prim in meshes
+            .iter_mut()
+            .filter_map(|m| m.get_mut("primitives")?.as_array_mut())
+            .flatten()
+        {
+            if let Some(attrs) = prim.get_mut("attributes").and_then(|a| a.as_object_mut()) {
+                let splat: Vec<String> = attrs
+                    .keys()
+                    .filter(|k| k.starts_with("KHR_gaussian_splatting:"))
+                    .cloned()
+                    .collect();
+                for k in splat {
+                    if let Some(v) = attrs.remove(&k) {
+                        attrs.insert(format!("_{k}"), v);
+                    }
+                }
+            }
+        }
+    }
+    let root: gltf::json::Root =
+        serde_json::from_value(value).map_err(|e| doc_err(e.to_string()))?;
+    let document = gltf::Document::from_json(root).map_err(|e| doc_err(e.to_string()))?;
+    Ok(gltf::Gltf { document, blob })
 }
 
 fn load_buffers(path: &Path, gltf: &gltf::Gltf) -> Result<Vec<Vec<u8>>, IoError> {
@@ -979,6 +1022,33 @@ mod tests {
             }
         }
         assert!(worst < 1e-4, "worst {worst} of the diagonal");
+    }
+
+    #[test]
+    fn splat_primitives_are_skipped_not_refused() {
+        let Some(p) = shared("SimpleSkin.gltf") else {
+            return;
+        };
+        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        let prim = v["meshes"][0]["primitives"][0].clone();
+        let mut splat = serde_json::json!({"mode": 0, "attributes": {"POSITION": prim["attributes"]["POSITION"]},
+            "extensions": {"KHR_gaussian_splatting": {"kernel": "ellipse", "colorSpace": "srgb_rec709_display"}}});
+        splat["attributes"]["KHR_gaussian_splatting:OPACITY"] =
+            prim["attributes"]["POSITION"].clone();
+        v["meshes"][0]["primitives"]
+            .as_array_mut()
+            .unwrap()
+            .push(splat);
+        let d = std::env::temp_dir().join(format!("riggs-gltf-splat-{}.gltf", std::process::id()));
+        std::fs::write(&d, serde_json::to_vec(&v).unwrap()).unwrap();
+        let a = read(&d).unwrap();
+        std::fs::remove_file(&d).unwrap();
+        assert_eq!(a.asset.mesh.as_ref().unwrap().positions.len(), 10);
+        assert!(
+            a.notes.iter().any(|n| n.contains("Points")),
+            "{:?}",
+            a.notes
+        );
     }
 
     #[test]
