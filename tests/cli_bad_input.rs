@@ -24,6 +24,15 @@ fn fails_with(args: &[&str], needles: &[&str]) {
     }
 }
 
+fn succeeds(args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_riggs"))
+        .args(args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{args:?}: {err}");
+}
+
 fn info_fails(path: &Path, needles: &[&str]) {
     let p = path.to_string_lossy().into_owned();
     fails_with(&["info", &p], needles);
@@ -168,16 +177,7 @@ fn broken_gltf_structure_and_animation() {
     let d = scratch("gltf");
     let ok = triangle_gltf([IDENTITY, TIP_BIND], 1.0, |_| {});
     std::fs::write(d.join("ok.gltf"), &ok).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_riggs"))
-        .arg("info")
-        .arg(d.join("ok.gltf"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeds(&["info", &d.join("ok.gltf").to_string_lossy()]);
     type Edit = fn(&mut serde_json::Value);
     let cases: [(&str, Edit, &str); 5] = [
         // A cycle above the joints made the reader walk up forever.
@@ -259,28 +259,21 @@ fn ply_faces_with_nan_or_fractional_indices() {
 fn ground_truth_times_and_unreadable_split_files() {
     let d = scratch("gt");
     let data = d.join("ds");
-    let out = Command::new(env!("CARGO_BIN_EXE_riggs"))
-        .args([
-            "-q",
-            "synth",
-            "--creature",
-            "snake",
-            "--frames",
-            "3",
-            "--size",
-            "16",
-            "--samples",
-            "1",
-            "--out",
-        ])
-        .arg(&data)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let ds = data.to_string_lossy().into_owned();
+    succeeds(&[
+        "-q",
+        "synth",
+        "--creature",
+        "snake",
+        "--frames",
+        "3",
+        "--size",
+        "16",
+        "--samples",
+        "1",
+        "--out",
+        &ds,
+    ]);
     let gt = data.join("gt");
     let jp = gt.join("ground_truth.json");
     let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&jp).unwrap()).unwrap();
