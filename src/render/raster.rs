@@ -64,15 +64,15 @@ pub(crate) fn bin<R: Real>(
     let tiles_x = width.div_ceil(TILE);
     let tiles_y = height.div_ceil(TILE);
     let ntiles = (tiles_x * tiles_y) as usize;
-    let mut order: Vec<u32> = (0..splats.len() as u32)
+    // Visible splats have finite depths >= NEAR > 0, whose bit patterns sort like the
+    // numbers: sorting (bits, index) pairs needs no indirection and breaks ties by index.
+    let mut keys: Vec<(u64, u32)> = (0..splats.len() as u32)
+        .into_par_iter()
         .filter(|&i| splats[i as usize].visible())
+        .map(|i| (splats[i as usize].depth.to_f64().to_bits(), i))
         .collect();
-    order.par_sort_unstable_by(|&a, &b| {
-        let (da, db) = (splats[a as usize].depth, splats[b as usize].depth);
-        da.partial_cmp(&db)
-            .unwrap_or(std::cmp::Ordering::Equal)
-            .then(a.cmp(&b))
-    });
+    keys.par_sort_unstable();
+    let order: Vec<u32> = keys.into_par_iter().map(|(_, i)| i).collect();
     // Counting sort by tile, in parallel over chunks of the depth order: each chunk
     // counts its (Gaussian, tile) pairs per tile, then writes them at its own offsets,
     // so every tile's list stays in depth order.
