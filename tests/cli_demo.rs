@@ -1,5 +1,5 @@
-//! The README's main job, end to end through the binary: synthetic creature -> rig ->
-//! GLB + USD + pictures; and `riggs info` on every kind of input.
+//! The README's main job, end to end through the binary: synthetic video -> reconstruction
+//! -> rig -> GLB + USD + pictures (few iterations, so the numbers are loose); and `riggs info` on every kind of input.
 
 use std::path::Path;
 use std::process::Command;
@@ -9,7 +9,7 @@ fn demo_writes_a_rigged_asset_and_pictures() {
     let d = std::env::temp_dir().join(format!("riggs-demo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     let out = Command::new(env!("CARGO_BIN_EXE_riggs"))
-        .args(["-q", "demo", "--creature", "snake", "--out"])
+        .args(["-q", "demo", "--iterations", "60", "--out"])
         .arg(&d)
         .output()
         .unwrap();
@@ -19,10 +19,10 @@ fn demo_writes_a_rigged_asset_and_pictures() {
         String::from_utf8_lossy(&out.stderr)
     );
     for f in [
-        "snake.glb",
-        "snake.usda",
+        "asset.glb",
+        "asset.usda",
+        "metrics.json",
         "rig/rig.json",
-        "rig/metrics.json",
         "rig/skeleton.png",
         "rig/weights.png",
         "dataset/transforms_train.json",
@@ -34,15 +34,16 @@ fn demo_writes_a_rigged_asset_and_pictures() {
             p.display()
         );
     }
-    let glb = std::fs::read(d.join("snake.glb")).unwrap();
+    let glb = std::fs::read(d.join("asset.glb")).unwrap();
     assert_eq!(&glb[..4], b"glTF");
-    let usda = std::fs::read_to_string(d.join("snake.usda")).unwrap();
+    let usda = std::fs::read_to_string(d.join("asset.usda")).unwrap();
     assert!(usda.starts_with("#usda 1.0") && usda.contains("SkelRoot"));
     let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(d.join("rig/metrics.json")).unwrap()).unwrap();
-    let rmse = m["rmse_pct"].as_f64().unwrap();
-    assert!(rmse.is_finite() && rmse < 5.0, "rmse {rmse}");
-    assert!(m["joints"].as_u64().unwrap() >= 2);
+        serde_json::from_slice(&std::fs::read(d.join("metrics.json")).unwrap()).unwrap();
+    // 60 iterations only: the reconstruction is coarse, but it must have learnt something.
+    let psnr = m["psnr_nodes"].as_f64().unwrap();
+    assert!(psnr > 12.0, "psnr_nodes {psnr}");
+    assert!(m["cd_j2j_pct"].as_f64().is_some_and(f64::is_finite), "{m}");
     // `riggs info` describes each folder the demo wrote.
     let ds = info(&d.join("dataset"));
     assert_eq!(ds["kind"], "dnerf");
@@ -56,7 +57,6 @@ fn demo_writes_a_rigged_asset_and_pictures() {
     let rig = info(&d.join("rig"));
     assert_eq!(rig["kind"], "rig");
     assert_eq!(rig["joints"], m["joints"]);
-    assert_eq!(rig["elements"], gt["ground_truth"]["elements"]);
     assert_eq!(rig["frames"], gt["ground_truth"]["frames"]);
     std::fs::remove_dir_all(&d).unwrap();
 }

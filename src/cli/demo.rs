@@ -4,7 +4,7 @@ use std::path::PathBuf;
 /// Arguments of `riggs demo`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "The main job on a built-in example: render a synthetic creature, rig its motion and\nexport the asset. Writes OUT/dataset (D-NeRF video + ground truth), OUT/rig (rig, metrics.json,\nskeleton/weights/poses PNGs), OUT/<creature>.glb and OUT/<creature>.usda.\n\nExamples:\n  riggs demo --out out/demo\n  riggs demo --creature snake --out out/snake"
+    after_help = "The main job on a built-in example: render a synthetic creature's video, then `riggs run\n--quick` on it (reconstruct -> rig -> export). Writes OUT/dataset (D-NeRF video + ground\ntruth), OUT/recon, OUT/rig (skeleton/weights/poses PNGs), OUT/asset.glb, OUT/asset.usda and\nOUT/metrics.json.\n\nExamples:\n  riggs demo --out out/demo\n  riggs demo --creature snake --out out/snake"
 )]
 pub struct Args {
     /// Output folder.
@@ -13,19 +13,23 @@ pub struct Args {
     /// Which creature of the zoo (`riggs synth --list`).
     #[arg(long, default_value = "jumpingjack")]
     pub creature: String,
+    /// Override the quick preset's reconstruction iterations (smaller is faster and blurrier).
+    #[arg(long)]
+    pub iterations: Option<usize>,
 }
 
-/// Runs `riggs demo`: `synth`, `rig` and `export` in turn, as a user would type them.
+/// Runs `riggs demo`: `synth` then `run --quick`, as a user would type them.
 pub fn run(a: Args) -> anyhow::Result<()> {
     let out = a.out.to_string_lossy().into_owned();
     let dataset = format!("{out}/dataset");
-    let rig = format!("{out}/rig");
-    let glb = format!("{out}/{}.glb", a.creature);
-    let usd = format!("{out}/{}.usda", a.creature);
-    let steps: [Vec<&str>; 3] = [
+    let iterations = a.iterations.map(|n| n.to_string());
+    let mut run = vec!["run", &dataset, "--out", &out, "--quick"];
+    if let Some(n) = &iterations {
+        run.extend(["--iterations", n]);
+    }
+    let steps: [Vec<&str>; 2] = [
         vec!["synth", "--creature", &a.creature, "--out", &dataset],
-        vec!["rig", &dataset, "--out", &rig],
-        vec!["export", &rig, "--glb", &glb, "--usd", &usd],
+        run,
     ];
     let t0 = std::time::Instant::now();
     for s in steps {
@@ -34,7 +38,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         super::run(cli.command)?;
     }
     eprintln!(
-        "demo done in {:.1} s: open {glb} in Blender, or {usd} in usdview",
+        "demo done in {:.1} s: open {out}/asset.glb in Blender, or {out}/asset.usda in usdview",
         t0.elapsed().as_secs_f64()
     );
     Ok(())
