@@ -229,8 +229,17 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
         if a.json {
             println!("{}", serde_json::to_string(&r).unwrap_or_default());
         } else {
+            // The wgpu rows have no CPU-side breakdown.
+            let cpu = r.backend == "cpu";
+            let part = |v: f64, prec: usize| {
+                if cpu {
+                    format!("{v:.prec$}")
+                } else {
+                    "-".into()
+                }
+            };
             println!(
-                "{:>9} {:>9} {:>7} {:>7} {:>10.2} {:>11.2} {:>10.2} {:>8.2} {:>8.2} {:>9.2} {:>8.0} {:>9.2}%",
+                "{:>9} {:>9} {:>7} {:>7} {:>10.2} {:>11.2} {:>10.2} {:>8} {:>8} {:>9} {:>8.0} {:>10}",
                 format!("{}x{}", r.width, r.height),
                 r.gaussians,
                 r.backend,
@@ -238,11 +247,15 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
                 r.forward_ms,
                 r.backward_ms,
                 r.forward_ms + r.backward_ms,
-                r.project_ms,
-                r.bin_ms,
-                r.blend_ms,
+                part(r.project_ms, 2),
+                part(r.bin_ms, 2),
+                part(r.blend_ms, 2),
                 r.peak_mib,
-                100.0 * r.peak_fraction
+                if cpu {
+                    format!("{:.2}%", 100.0 * r.peak_fraction)
+                } else {
+                    "-".into()
+                }
             );
         }
     };

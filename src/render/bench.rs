@@ -46,15 +46,16 @@ pub struct Row {
     pub backward_ms: f64,
     /// Peak resident memory of the process during the row, MiB.
     pub peak_mib: f64,
-    /// Projection of every Gaussian, ms per frame.
+    /// Projection of every Gaussian, ms per frame (CPU rows; 0 for wgpu).
     pub project_ms: f64,
-    /// Depth sort and tile binning, ms per frame.
+    /// Depth sort and tile binning, ms per frame (CPU rows; 0 for wgpu).
     pub bin_ms: f64,
-    /// Blend loop alone (forward, after projection and binning), ms per frame.
+    /// Blend loop alone (forward, after projection and binning), ms per frame (CPU rows).
     pub blend_ms: f64,
-    /// Gaussian-pixel evaluations of the forward blend loop.
+    /// Gaussian-pixel evaluations of the forward blend loop (CPU rows).
     pub blend_evals: u64,
-    /// Achieved fraction of the machine's f32 arithmetic peak in the forward blend loop.
+    /// Achieved fraction of the machine's f32 arithmetic peak in the forward blend loop
+    /// (CPU rows).
     pub peak_fraction: f64,
 }
 

@@ -1,7 +1,9 @@
 //! Differentiable 3D Gaussian splatting: EWA projection, 16x16 tile binning, per-tile
 //! depth order, front-to-back compositing, and the exact backward pass.
 //!
-//! The CPU kernels are generic over [`Real`] (f32 for speed, f64 for gradient checks).
+//! The CPU kernels are generic over [`Real`] (f32 for speed, f64 for gradient checks);
+//! for f32 the blend loops run as 8-pixel chunks that vectorise (AVX2 chosen at run
+//! time). [`gpu`] runs the same blend loops as WGSL compute shaders through wgpu.
 //!
 //! Rules shared by every backend (so that they agree to float rounding):
 //! - camera space is D-NeRF/OpenGL (looks down -Z); pixel `(i, j)` has its centre at
