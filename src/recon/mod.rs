@@ -6,6 +6,7 @@ pub mod adam;
 pub mod checkpoint;
 pub mod data;
 pub mod hull;
+pub mod joints_gt;
 pub mod mlp;
 pub mod model;
 pub mod nodes;
