@@ -48,6 +48,8 @@ pub struct RigOptions {
     pub merge_rel: f64,
     /// Move pivot joints to where the motion says the bones meet.
     pub refine_joints: bool,
+    /// Rounds of greedy merging, each followed by a warm refit.
+    pub merge_rounds: usize,
     /// Pivot refinement rounds (each kept only when it lowers the error).
     pub refine_rounds: usize,
     /// Outer iterations of the warm refit after each refinement round and after merging.
@@ -64,6 +66,7 @@ impl Default for RigOptions {
             contract: candidates::ContractOptions::default(),
             merge_tol: 2e-4,
             merge_rel: 0.05,
+            merge_rounds: 3,
             refine_joints: true,
             refine_rounds: 3,
             refine_iters: 2,
@@ -250,27 +253,38 @@ pub fn rig_motion(
     // Greedy merging: the structurally allowed merge that raises the error least, while the
     // error stays within the tolerance of the unmerged fit.
     let limit = err * (1.0 + o.merge_rel) + o.merge_tol * scale;
-    let mut merged = false;
-    loop {
-        let best = (0..bones.len())
-            .into_par_iter()
-            .filter_map(|j| merge::merge_at(&bones, j))
-            .map(|(nb, map, gone)| {
-                let p2 = remap_poses(&bones, &nb, &map, gone, &poses);
-                let w2 = merge::remap_weights(&w, &map);
-                let e = fit::rmse(&nb, &sub.rest, &w2, &targets, &p2);
-                (e, nb, w2, p2)
-            })
-            .min_by(|a, b| a.0.total_cmp(&b.0));
-        match best {
-            Some((e, nb, w2, p2)) if e <= limit => {
+    // Rounds of merges, each followed by a warm refit: the refit re-solves bones whose
+    // rotation drifted where their support is small, which opens further merges.
+    for _ in 0..o.merge_rounds.max(1) {
+        let mut merged = false;
+        loop {
+            let best = (0..bones.len())
+                .into_par_iter()
+                .filter_map(|j| merge::merge_at(&bones, j))
+                .map(|(nb, map, gone)| {
+                    let p2 = remap_poses(&bones, &nb, &map, gone, &poses);
+                    let w2 = merge::remap_weights(&w, &map);
+                    let e = fit::rmse(&nb, &sub.rest, &w2, &targets, &p2);
+                    (e, nb, w2, p2)
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let Some((e, nb, w2, p2)) = best else { break };
+            if e <= limit {
                 (bones, w, poses) = (nb, w2, p2);
                 merged = true;
+                continue;
             }
-            _ => break,
+            // Carried-over poses overstate the cost of a merge; a short refit decides.
+            let (w3, p3) = fit::fit_warm(&nb, &sub.rest, &targets, &o.fit, scale, w2, p2, 1);
+            if fit::rmse(&nb, &sub.rest, &w3, &targets, &p3) > limit {
+                break;
+            }
+            (bones, w, poses) = (nb, w3, p3);
+            merged = true;
         }
-    }
-    if merged {
+        if !merged {
+            break;
+        }
         (w, poses) = fit::fit_warm(
             &bones,
             &sub.rest,

@@ -232,3 +232,127 @@ fn sixty_joint_chain_error_does_not_grow_along_the_chain() {
         rms(last)
     );
 }
+
+/// Scales every position of a sequence about the origin.
+fn scaled(seq: &Sequence, s: f32) -> Sequence {
+    let mut out = seq.clone();
+    out.positions
+        .iter_mut()
+        .for_each(|p| p.iter_mut().for_each(|x| *x *= s));
+    out
+}
+
+#[test]
+fn scene_scale_does_not_change_the_relative_error_or_the_joints() {
+    let (_, seq) = tube_sequence(&bending_poses(3, 12, 0.8));
+    let o = super::RigOptions::default();
+    let base = super::rig_motion(&seq, None, None, None, &o).unwrap();
+    for s in [1e-3f32, 1e4] {
+        let r = super::rig_motion(&scaled(&seq, s), None, None, None, &o).unwrap();
+        assert_eq!(r.metrics.joints, base.metrics.joints, "scale {s}");
+        // f32 input rounding differs with the scale, so the fits agree to a tolerance.
+        assert!(
+            (r.metrics.rmse_pct - base.metrics.rmse_pct).abs() < 0.05 + 0.1 * base.metrics.rmse_pct,
+            "scale {s}: rmse {} % vs {} %",
+            r.metrics.rmse_pct,
+            base.metrics.rmse_pct
+        );
+        assert!((r.metrics.diagonal / base.metrics.diagonal / s as f64 - 1.0).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn two_disconnected_objects_are_both_fitted() {
+    // A bending tube and a second, rigidly spinning tube 3 lengths away.
+    let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
+    let poses = bending_poses(b.len(), 16, 0.7);
+    let a = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let spin: Vec<Pose> = (0..16)
+        .map(|t| Pose {
+            local: vec![
+                DQuat::from_axis_angle(DVec3::X, t as f64 * 0.2),
+                DQuat::IDENTITY,
+                DQuat::IDENTITY,
+            ],
+            tau: DVec3::new(0.0, 3.0, 0.0),
+        })
+        .collect();
+    let c = skin_rigid(&b, &pts, &bone, &spin, 1.0 / 24.0);
+    let frames: Vec<Vec<[f32; 3]>> = (0..16).map(|f| [a.frame(f), c.frame(f)].concat()).collect();
+    let seq = Sequence::from_frames(a.times.clone(), frames, vec![]).unwrap();
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    assert!(r.metrics.rmse_pct < 1.0, "rmse {}", r.metrics.rmse_pct);
+    let (bo, rest, w, p) = super::rig_bones(&r.rig);
+    // Each object on its own must be fitted too (not one averaged away).
+    let n = a.n;
+    for (name, range) in [("bending", 0..n), ("spinning", n..2 * n)] {
+        let mut e = 0.0;
+        for f in 0..16 {
+            let g = globals(&bo, &p[f]);
+            for i in range.clone() {
+                e += (w.skin(i, rest[i], &g) - super::math::v(seq.frame(f)[i])).length_squared();
+            }
+        }
+        let rms = (e / (16 * n) as f64).sqrt() / r.metrics.diagonal * 100.0;
+        assert!(rms < 1.5, "{name} object rmse {rms} %");
+    }
+}
+
+#[test]
+fn half_turns_and_sign_flips_over_a_sequence_are_fitted() {
+    // The tip turns by up to 180 degrees about its pivot, the whole tube by a further
+    // half turn every other frame: consecutive frames are q/-q ambiguous and half turns.
+    let poses: Vec<Pose> = (0..12)
+        .map(|t| Pose {
+            local: vec![
+                DQuat::from_axis_angle(DVec3::Z, std::f64::consts::PI * (t % 2) as f64),
+                DQuat::IDENTITY,
+                DQuat::from_axis_angle(DVec3::Y, std::f64::consts::PI * t as f64 / 11.0),
+            ],
+            tau: DVec3::ZERO,
+        })
+        .collect();
+    let (_, seq) = tube_sequence(&poses);
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    assert!(r.metrics.rmse_pct < 1.0, "rmse {}", r.metrics.rmse_pct);
+    // Stored rotations stay in one hemisphere frame to frame.
+    let j = r.rig.animation.joints;
+    for f in 1..r.rig.animation.frames() {
+        for b in 0..j {
+            let (q0, q1) = (
+                r.rig.animation.rotations[(f - 1) * j + b],
+                r.rig.animation.rotations[f * j + b],
+            );
+            let dot: f32 = q0.iter().zip(&q1).map(|(a, b)| a * b).sum();
+            assert!(dot >= -1e-6, "frame {f} joint {b}: dot {dot}");
+        }
+    }
+}
+
+#[test]
+fn parts_without_relative_motion_are_merged_not_split() {
+    // Four segments in two rigid pairs: only joint 2 bends. The ideal rig has a root, the
+    // pivot at the bend and the far end; the medial skeleton starts with about 50 joints
+    // and merging must remove most of them (today it ends near 10).
+    let (b, pts, bone) = tube(4, 0.5, 0.1, 6, 12);
+    let poses: Vec<Pose> = (0..16)
+        .map(|t| {
+            let mut local = vec![DQuat::IDENTITY; b.len()];
+            local[3] = DQuat::from_axis_angle(DVec3::Z, 0.9 * (t as f64 * 0.4).sin());
+            Pose {
+                local,
+                tau: DVec3::new(0.02 * t as f64, 0.0, 0.0),
+            }
+        })
+        .collect();
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    assert!(
+        r.metrics.joints <= 12 && 4 * r.metrics.joints <= r.metrics.joints_before_merge,
+        "joints {} (before merge {})",
+        r.metrics.joints,
+        r.metrics.joints_before_merge
+    );
+    assert!(r.metrics.joints >= 2, "the bend needs a joint");
+    assert!(r.metrics.rmse_pct < 1.0, "rmse {}", r.metrics.rmse_pct);
+}
