@@ -37,7 +37,7 @@ fn prefetch<T>(s: &T) {
 #[inline(always)]
 fn row_hits(x: f32, ha: f32, bdy: f32, cdy: f32, c0: f32, pmax: f32) -> bool {
     let disc = bdy * bdy - 4.0 * ha * (cdy - pmax);
-    if !(ha > 0.0) || !disc.is_finite() || !pmax.is_finite() {
+    if ha.is_nan() || ha <= 0.0 || !disc.is_finite() || !pmax.is_finite() {
         return true;
     }
     if disc < 0.0 {
