@@ -79,6 +79,17 @@ fn run_writes_asset_and_metrics() {
         v["cd_j2j_pct"].as_f64().is_some(),
         "synthetic data has ground truth: {v}"
     );
+    // The clip runs in seconds: the ground truth's span, not the normalised [0, 1].
+    let gt: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(data.join("gt/ground_truth.json")).unwrap()).unwrap();
+    let gt_times = gt["times"].as_array().unwrap();
+    let span = gt_times.last().unwrap().as_f64().unwrap() - gt_times[0].as_f64().unwrap();
+    assert!(
+        (v["duration_seconds"].as_f64().unwrap() - span).abs() < 1e-4,
+        "{v}"
+    );
+    assert_eq!(v["duration_source"], "gt/ground_truth.json");
+    assert!((clip_seconds(&out.join("asset.glb")) - span).abs() < 1e-3);
     for f in [
         "asset.glb",
         "asset.usda",
@@ -105,6 +116,52 @@ fn run_writes_asset_and_metrics() {
     let v: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).unwrap();
     assert_eq!(v["iterations"], 20);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Length of the first clip of a GLB, as `riggs info` reads it.
+fn clip_seconds(glb: &Path) -> f64 {
+    let o = riggs(&["info", &glb.to_string_lossy(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("info JSON");
+    v["clips"][0]["seconds"].as_f64().expect("a clip")
+}
+
+#[test]
+fn run_duration_sets_the_clip_length() {
+    let root = tmp("duration");
+    let data = root.join("data");
+    synth(&data);
+    // Without ground truth the duration comes from --duration (or 1 s per unit).
+    std::fs::remove_dir_all(data.join("gt")).unwrap();
+    let out = root.join("out");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quick",
+            "--iterations",
+            "5",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        riggs(&args)
+    };
+    let o = run(&["--duration", "3.5"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!(v["duration_seconds"], 3.5);
+    assert!(v["cd_j2j_pct"].is_null(), "no ground truth: {v}");
+    // The training times span [0, 1]: the clip is the whole duration.
+    assert!((clip_seconds(&out.join("asset.glb")) - 3.5).abs() < 1e-3);
+    for bad in ["--duration=0", "--duration=-1", "--duration=nan"] {
+        let o = run(&[bad]);
+        assert!(!o.status.success(), "--duration {bad} accepted");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("--duration"));
+    }
     std::fs::remove_dir_all(&root).unwrap();
 }
 

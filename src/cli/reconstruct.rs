@@ -31,9 +31,70 @@ pub struct Args {
     /// Iterations between checkpoints.
     #[arg(long, default_value_t = 500)]
     pub checkpoint_every: usize,
+    /// Seconds per unit of the dataset's normalised time (the clip length). Default: from the
+    /// ground truth (gt/ground_truth.json times, gt/joints.json duration_s), else 1 s.
+    #[arg(long)]
+    pub duration: Option<f64>,
     /// Print the metrics as one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The clip length (seconds per unit of normalised time) and where it came from.
+#[derive(Clone, Copy, Debug)]
+pub struct Duration {
+    /// Seconds per unit of normalised time.
+    pub seconds: f64,
+    /// "--duration", "gt/ground_truth.json", "gt/joints.json" or "default (1 s per unit)".
+    pub source: &'static str,
+}
+
+/// D-NeRF times are normalised to [0, 1]; the clip's seconds come from `--duration`, else
+/// the ground truth's own times or duration, else 1 s per unit of time.
+pub fn clip_duration(
+    dataset: &Path,
+    train_times: &[f32],
+    explicit: Option<f64>,
+) -> anyhow::Result<Duration> {
+    if let Some(d) = explicit {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0,
+            "--duration must be a positive number of seconds, not {d}"
+        );
+        return Ok(Duration {
+            seconds: d,
+            source: "--duration",
+        });
+    }
+    let gt = dataset.join("gt");
+    if gt.join("ground_truth.json").is_file() {
+        let g = riggs::io::ground_truth::read(&gt)
+            .with_context(|| format!("{}: cannot read the ground truth", gt.display()))?;
+        let (s, n) = (&g.sequence.times, train_times);
+        if let (Some(s0), Some(s1), Some(n0), Some(n1)) = (s.first(), s.last(), n.first(), n.last())
+        {
+            if n1 > n0 && s1 > s0 {
+                return Ok(Duration {
+                    seconds: (s1 - s0) as f64 / (n1 - n0) as f64,
+                    source: "gt/ground_truth.json",
+                });
+            }
+        }
+    }
+    let joints = gt.join("joints.json");
+    if joints.is_file() {
+        let j = riggs::recon::joints_gt::read(&joints)?;
+        if let Some(d) = j.duration {
+            return Ok(Duration {
+                seconds: d,
+                source: "gt/joints.json",
+            });
+        }
+    }
+    Ok(Duration {
+        seconds: 1.0,
+        source: "default (1 s per unit)",
+    })
 }
 
 /// What a reconstruction produced, for `riggs run`.
@@ -50,6 +111,8 @@ pub struct Outcome {
     pub ssim: f64,
     /// Seconds of training (all runs of a resumed reconstruction).
     pub seconds: f64,
+    /// The clip length.
+    pub duration: Duration,
 }
 
 /// Settings of a preset after the overrides.
@@ -90,6 +153,8 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
             )
         })?
     };
+    let times: Vec<f32> = train.iter().map(|v| v.time).collect();
+    let duration = clip_duration(&a.dataset, &times, a.duration)?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("{}: cannot create", a.out.display()))?;
     let opts = FitOptions {
@@ -105,7 +170,7 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
     } else {
         evaluate(&trainer.model, &test, cfg.background)?
     };
-    write_outputs(&a.out, &trainer, &test, psnr, ssim)?;
+    write_outputs(&a.out, &trainer, &test, psnr, ssim, duration)?;
     let seconds = trainer.seconds;
     if !a.json {
         eprintln!(
@@ -126,6 +191,7 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
         psnr,
         ssim,
         seconds,
+        duration,
     })
 }
 
@@ -135,6 +201,7 @@ fn write_outputs(
     test: &[View],
     psnr: f64,
     ssim: f64,
+    duration: Duration,
 ) -> anyhow::Result<()> {
     let bg = tr.config.background;
     for (i, v) in test.iter().take(3).enumerate() {
@@ -163,6 +230,8 @@ fn write_outputs(
         "iterations": tr.iteration,
         "gaussians": tr.model.gaussians.len(),
         "nodes": tr.model.nodes.len(),
+        "duration_seconds": duration.seconds,
+        "duration_source": duration.source,
         "config": tr.config,
         "log": tr.log,
     });

@@ -30,12 +30,17 @@ pub struct Args {
     /// Continue an interrupted reconstruction from OUT/recon/checkpoint.bin.
     #[arg(long)]
     pub resume: bool,
+    /// Clip length in seconds (the dataset's times are normalised to [0, 1]). Default: from
+    /// the ground truth (gt/ground_truth.json times, gt/joints.json duration_s), else 1 s per
+    /// unit of normalised time; the metrics JSON says which (duration_seconds, duration_source).
+    #[arg(long)]
+    pub duration: Option<f64>,
     /// Print the metrics as one JSON object.
     #[arg(long)]
     pub json: bool,
 }
 
-/// The Gaussians posed by the rig at normalised time `t` (poses interpolated between frames).
+/// The Gaussians posed by the rig at time `t` in seconds (poses interpolated between frames).
 fn skinned(rig: &Rig, model: &Model, t: f32) -> Params<f32> {
     let (bones, rest, w, poses) = rig_bones(rig);
     let times = &rig.animation.times;
@@ -64,10 +69,12 @@ fn evaluate_skinned(
     model: &Model,
     views: &[View],
     bg: [f32; 3],
+    duration: f64,
 ) -> anyhow::Result<(f64, f64)> {
     let (mut p, mut s) = (0.0, 0.0);
     for v in views {
-        let out = render::forward(&skinned(rig, model, v.time), &v.camera, bg)?;
+        let t = (v.time as f64 * duration) as f32;
+        let out = render::forward(&skinned(rig, model, t), &v.camera, bg)?;
         let (w, h) = (v.camera.width, v.camera.height);
         p += loss::psnr(&out.rgb, &v.rgb, w, h)?.min(99.0);
         s += loss::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
@@ -87,14 +94,22 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         max_side: a.max_side,
         resume: a.resume,
         checkpoint_every: 500,
+        duration: a.duration,
         json: a.json,
     })?;
+    let duration = rec.duration;
     let model = &rec.trainer.model;
     // Hand-off: the distinct training times; deformed nodes are the skeleton candidates,
-    // the Gaussians the elements.
+    // the Gaussians the elements. The rig's clip runs in seconds.
     let mut times: Vec<f32> = rec.train.iter().map(|v| v.time).collect();
     times.dedup();
-    let (seq, nodes) = model.trajectories(&times);
+    let (mut seq, mut nodes) = model.trajectories(&times);
+    let seconds: Vec<f32> = times
+        .iter()
+        .map(|&t| (t as f64 * duration.seconds) as f32)
+        .collect();
+    seq.times.clone_from(&seconds);
+    nodes.times = seconds;
     let res = rig_motion(
         &seq,
         Some(&nodes),
@@ -147,7 +162,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let (ps, ss) = if rec.test.is_empty() {
         (f64::NAN, f64::NAN)
     } else {
-        evaluate_skinned(&rig, model, &rec.test, bg)?
+        evaluate_skinned(&rig, model, &rec.test, bg, duration.seconds)?
     };
     let json = serde_json::json!({
         "psnr_nodes": finite(rec.psnr),
@@ -159,6 +174,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "seconds": t0.elapsed().as_secs_f64(),
         "reconstruction_seconds": rec.seconds,
         "gaussians": model.gaussians.len(),
+        "duration_seconds": duration.seconds,
+        "duration_source": duration.source,
         "rig": metrics,
         "note": gt_note,
     });
