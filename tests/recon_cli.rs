@@ -157,6 +157,34 @@ fn run_duration_sets_the_clip_length() {
     assert!(v["cd_j2j_pct"].is_null(), "no ground truth: {v}");
     // The training times span [0, 1]: the clip is the whole duration.
     assert!((clip_seconds(&out.join("asset.glb")) - 3.5).abs() < 1e-3);
+    // A hand-made gt/joints.json (a two-joint chain at every training time) gives rig metrics
+    // and the clip length.
+    let tf: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(data.join("transforms_train.json")).unwrap())
+            .unwrap();
+    let times: Vec<f64> = tf["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["time"].as_f64().unwrap())
+        .collect();
+    let heads: Vec<_> = times
+        .iter()
+        .map(|t| serde_json::json!([[*t, 0.0, 0.0], [*t, 0.5, 0.0]]))
+        .collect();
+    std::fs::create_dir_all(data.join("gt")).unwrap();
+    let joints = serde_json::json!({"joint_names": ["a", "b"], "parents": [-1, 0], "duration_s": 2.5,
+        "splits": {"train": {"times": times, "joint_heads": heads}}});
+    std::fs::write(data.join("gt/joints.json"), joints.to_string()).unwrap();
+    let o = run(&[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!(v["duration_source"], "gt/joints.json");
+    assert!((clip_seconds(&out.join("asset.glb")) - 2.5).abs() < 1e-3);
+    assert!(v["cd_j2j_pct"].as_f64().is_some_and(|d| d > 0.0), "{v}");
+    assert!(v["rig"]["cd_b2b_pct"].as_f64().is_some(), "{v}");
+    assert_eq!(v["rig"]["gt_moving_joints"], 1, "the root moves: {v}");
     for bad in ["--duration=0", "--duration=-1", "--duration=nan"] {
         let o = run(&[bad]);
         assert!(!o.status.success(), "--duration {bad} accepted");

@@ -142,6 +142,38 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             Err(e) => gt_note = Some(format!("ground truth not readable ({e}): no rig metrics")),
         }
     }
+    let joints_json = gt_dir.join("joints.json");
+    if metrics.cd_j2j_pct.is_none() && joints_json.is_file() {
+        // A Blender-rendered video (CesiumMan): joint heads in the cameras' world space, taken
+        // from the training frame nearest the rig's rest time.
+        let jg = riggs::recon::joints_gt::read(&joints_json)?;
+        let rest_time = times[rig.rest_frame.min(times.len() - 1)];
+        match jg.compare(
+            "train",
+            rest_time,
+            &rig.skeleton.rest,
+            &rig.skeleton.parents,
+        ) {
+            Some([j2j, j2b, b2b]) => {
+                let d = if metrics.diagonal > 0.0 {
+                    metrics.diagonal
+                } else {
+                    1.0
+                };
+                metrics.cd_j2j_pct = Some(100.0 * j2j / d);
+                metrics.cd_j2b_pct = Some(100.0 * j2b / d);
+                metrics.cd_b2b_pct = Some(100.0 * b2b / d);
+                metrics.gt_moving_joints = Some(jg.moving_joints("train", 1e-4 * d as f32));
+                gt_note = None;
+            }
+            None => {
+                gt_note = Some(format!(
+                    "{}: no train split: no rig metrics",
+                    joints_json.display()
+                ))
+            }
+        }
+    }
     if let Some(n) = &gt_note {
         eprintln!("note: {n}");
     }
