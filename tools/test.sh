@@ -33,7 +33,7 @@ cargo_rc=${PIPESTATUS[0]}
 [[ $cargo_rc -eq 0 ]] || failed_steps+=("cargo test (exit $cargo_rc)")
 
 step "pytest tests/python"
-RIGGS_BIN="$ROOT/target/debug/riggs" .venv/bin/python -m pytest tests/python -q -rs -p no:cacheprovider 2>&1 \
+RIGGS_BIN="${CARGO_TARGET_DIR:-$ROOT/target}/debug/riggs" .venv/bin/python -m pytest tests/python -q -rs -p no:cacheprovider 2>&1 \
   | tee "$LOGS/pytest.log"
 py_rc=${PIPESTATUS[0]}
 case $py_rc in
