@@ -97,6 +97,8 @@ fn run_writes_asset_and_metrics() {
         "recon/checkpoint.bin",
         "recon/recon.json",
         "recon/test_0.png",
+        "recon/training.png",
+        "skinned_0.png",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 /// Arguments of `riggs reconstruct`.
 #[derive(clap::Args, Clone)]
 #[command(
-    after_help = "Trains dynamic Gaussians driven by control nodes (RigGS stage 1) on a D-NeRF dataset.\nWrites DIR/checkpoint.bin (every --checkpoint-every iterations; --resume continues from it),\nDIR/recon.json (test PSNR/SSIM, training curve), DIR/gaussians.ply (canonical) and\nDIR/test_*.png (renders of test views beside the truth).\n\nExamples:\n  riggs reconstruct out/snake --out out/snake-recon --quick\n  riggs reconstruct ../shared/data/video/cesiumman --out out/cesium-recon --resume"
+    after_help = "Trains dynamic Gaussians driven by control nodes (RigGS stage 1) on a D-NeRF dataset.\nWrites DIR/checkpoint.bin (every --checkpoint-every iterations; --resume continues from it),\nDIR/recon.json (test PSNR/SSIM, training curve), DIR/gaussians.ply (canonical) and\nDIR/test_*.png (renders of test views beside the truth), DIR/training.png (loss and PSNR\nagainst iterations and seconds).\n\nExamples:\n  riggs reconstruct out/snake --out out/snake-recon --quick\n  riggs reconstruct ../shared/data/video/cesiumman --out out/cesium-recon --resume"
 )]
 pub struct Args {
     /// D-NeRF dataset folder (transforms_train.json, ...; RGBA frames).
@@ -223,6 +223,9 @@ fn write_outputs(
         )?;
     }
     riggs::io::gaussian_ply::write(&out.join("gaussians.ply"), &tr.model.canonical())?;
+    if !tr.log.is_empty() {
+        riggs::recon::curve::plot_training(&tr.log, &out.join("training.png"))?;
+    }
     let json = serde_json::json!({
         "psnr_nodes": finite(psnr),
         "ssim_nodes": finite(ssim),

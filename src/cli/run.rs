@@ -10,7 +10,7 @@ use std::path::PathBuf;
 /// Arguments of `riggs run`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> export. Writes OUT/recon (checkpoint, renders, recon.json),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
+    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> export. Writes OUT/recon (checkpoint, renders, recon.json, training.png),\nOUT/skinned_*.png (rig-driven test renders beside the truth),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
 )]
 pub struct Args {
     /// D-NeRF dataset folder; a `gt/` folder beside the frames (as `riggs synth` writes) adds rig metrics.
@@ -70,12 +70,23 @@ fn evaluate_skinned(
     views: &[View],
     bg: [f32; 3],
     duration: f64,
+    dir: &std::path::Path,
 ) -> anyhow::Result<(f64, f64)> {
     let (mut p, mut s) = (0.0, 0.0);
-    for v in views {
+    for (i, v) in views.iter().enumerate() {
         let t = (v.time as f64 * duration) as f32;
         let out = render::forward(&skinned(rig, model, t), &v.camera, bg)?;
         let (w, h) = (v.camera.width, v.camera.height);
+        if i < 3 {
+            // Skinned render beside the truth, as recon/test_*.png has the node-driven one.
+            let wu = w as usize;
+            let mut both = Vec::with_capacity(2 * out.rgb.len());
+            for y in 0..h as usize {
+                both.extend_from_slice(&out.rgb[y * wu..(y + 1) * wu]);
+                both.extend_from_slice(&v.rgb[y * wu..(y + 1) * wu]);
+            }
+            render::png::save_png(&dir.join(format!("skinned_{i}.png")), 2 * w, h, &both, None)?;
+        }
         p += loss::psnr(&out.rgb, &v.rgb, w, h)?.min(99.0);
         s += loss::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
     }
@@ -194,7 +205,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let (ps, ss) = if rec.test.is_empty() {
         (f64::NAN, f64::NAN)
     } else {
-        evaluate_skinned(&rig, model, &rec.test, bg, duration.seconds)?
+        evaluate_skinned(&rig, model, &rec.test, bg, duration.seconds, &a.out)?
     };
     let json = serde_json::json!({
         "psnr_nodes": finite(rec.psnr),

@@ -4,6 +4,7 @@
 
 pub mod adam;
 pub mod checkpoint;
+pub mod curve;
 pub mod data;
 pub mod hull;
 pub mod joints_gt;

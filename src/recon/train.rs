@@ -269,14 +269,27 @@ impl Trainer {
         }
         let cams: Vec<_> = views.iter().map(|v| v.camera.clone()).collect();
         let masks: Vec<_> = views.iter().map(|v| v.mask()).collect();
-        let hull = visual_hull(
-            &cams,
-            &masks,
-            &HullConfig {
-                resolution: config.hull_resolution,
-                ..HullConfig::default()
-            },
-        )?;
+        // An object that moves a lot (a slithering snake) leaves no region that 90 % of the
+        // views agree on: relax the agreement before giving up.
+        let base = HullConfig {
+            resolution: config.hull_resolution,
+            ..HullConfig::default()
+        };
+        let mut hull = visual_hull(&cams, &masks, &base);
+        for min_fraction in [0.7, 0.5, 0.3] {
+            if !matches!(hull, Err(HullError::Empty { .. })) {
+                break;
+            }
+            hull = visual_hull(
+                &cams,
+                &masks,
+                &HullConfig {
+                    min_fraction,
+                    ..base.clone()
+                },
+            );
+        }
+        let hull = hull?;
         let mut rng = Rng::new(config.seed);
         let pts = hull.points();
         let extent = crate::scene::bbox_diagonal(&pts).max(1e-6);
