@@ -159,3 +159,19 @@ fn killed_run_resumes_from_its_checkpoint() {
     assert!(e.to_string().contains("checkpoint.bin"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn random_background_still_learns_the_object() {
+    let train = views(16, 0.0);
+    let test = views(4, 1.3);
+    let cfg = TrainConfig {
+        random_background: true,
+        ..tiny()
+    };
+    let before = Trainer::new(cfg.clone(), &train).unwrap();
+    let (p0, _) = evaluate(&before.model, &test, cfg.background).unwrap();
+    let tr = fit(cfg.clone(), &train, &FitOptions::default()).unwrap();
+    // Evaluated on the preset's background it learnt from the recomposited targets.
+    let (p1, _) = evaluate(&tr.model, &test, cfg.background).unwrap();
+    assert!(p1 > p0 + 1.0, "PSNR {p0} -> {p1}");
+}

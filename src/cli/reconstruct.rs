@@ -35,6 +35,13 @@ pub struct Args {
     /// ground truth (gt/ground_truth.json times, gt/joints.json duration_s), else 1 s.
     #[arg(long)]
     pub duration: Option<f64>,
+    /// ARAP weight on the nodes, decaying over the whole run instead of the first quarter.
+    #[arg(long)]
+    pub arap: Option<f32>,
+    /// Train on a random background colour each iteration (less overfitting of the
+    /// background; evaluation stays on the preset's colour).
+    #[arg(long)]
+    pub random_background: bool,
     /// Print the metrics as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -124,6 +131,11 @@ pub fn config(a: &Args) -> TrainConfig {
     };
     if let Some(i) = a.iterations {
         c.iterations = i;
+    }
+    c.random_background |= a.random_background;
+    if let Some(w) = a.arap {
+        c.arap_weight = w;
+        c.arap_until = 1.0;
     }
     c
 }

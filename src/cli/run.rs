@@ -35,6 +35,13 @@ pub struct Args {
     /// unit of normalised time; the metrics JSON says which (duration_seconds, duration_source).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// ARAP weight on the nodes, decaying over the whole run instead of the first quarter.
+    #[arg(long)]
+    pub arap: Option<f32>,
+    /// Train on a random background colour each iteration (less overfitting of the
+    /// background; evaluation stays on the preset's colour).
+    #[arg(long)]
+    pub random_background: bool,
     /// Print the metrics as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -106,6 +113,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         resume: a.resume,
         checkpoint_every: 500,
         duration: a.duration,
+        random_background: a.random_background,
+        arap: a.arap,
         json: a.json,
     })?;
     let duration = rec.duration;

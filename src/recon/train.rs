@@ -84,6 +84,10 @@ pub struct TrainConfig {
     pub lr_mlp: f32,
     /// Background colour the frames are composited on.
     pub background: [f32; 3],
+    /// Train on a random background colour per iteration (targets recomposited from alpha),
+    /// so that Gaussians cannot paint the background; evaluation keeps `background`.
+    #[serde(default)]
+    pub random_background: bool,
     /// Hull voxels along the longest side.
     pub hull_resolution: usize,
     /// Random seed.
@@ -118,6 +122,7 @@ impl Default for TrainConfig {
             lr_node_shape: 1e-2,
             lr_mlp: 8e-4,
             background: [1.0; 3],
+            random_background: false,
             hull_resolution: 64,
             seed: 0,
         }
@@ -428,10 +433,26 @@ impl Trainer {
             means,
             ..model.gaussians.clone()
         };
-        let out = render::forward(&params, cam, cfg.background)?;
-        let (l1, d_l1) = loss::l1(&out.rgb, &view.rgb, w, h)?;
-        let (ss, d_ss) = loss::ssim(&out.rgb, &view.rgb, w, h)?;
-        let psnr = loss::psnr(&out.rgb, &view.rgb, w, h)?;
+        let (bg, recomposited);
+        let target = if cfg.random_background {
+            bg = [self.rng.uniform(), self.rng.uniform(), self.rng.uniform()];
+            recomposited = view
+                .rgb
+                .iter()
+                .zip(&view.alpha)
+                .map(|(c, a)| {
+                    std::array::from_fn(|k| c[k] + (bg[k] - cfg.background[k]) * (1.0 - a))
+                })
+                .collect::<Vec<[f32; 3]>>();
+            &recomposited
+        } else {
+            bg = cfg.background;
+            &view.rgb
+        };
+        let out = render::forward(&params, cam, bg)?;
+        let (l1, d_l1) = loss::l1(&out.rgb, target, w, h)?;
+        let (ss, d_ss) = loss::ssim(&out.rgb, target, w, h)?;
+        let psnr = loss::psnr(&out.rgb, target, w, h)?;
         let npix = (w * h) as f32;
         let mut mask_l = 0.0f64;
         let d_alpha: Vec<f32> = out
