@@ -21,6 +21,7 @@ fn demo_writes_a_rigged_asset_and_pictures() {
     for f in [
         "asset.glb",
         "asset.usda",
+        "asset.png",
         "metrics.json",
         "rig/rig.json",
         "rig/skeleton.png",

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 /// Arguments of `riggs run`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> export. Writes OUT/recon (checkpoint, renders, recon.json, training.png),\nOUT/skinned_*.png (rig-driven test renders beside the truth),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
+    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> export. Writes OUT/recon (checkpoint, renders, recon.json, training.png),\nOUT/skinned_*.png (rig-driven test renders beside the truth),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda, OUT/asset.png (the exported asset at two\nframes) and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
 )]
 pub struct Args {
     /// D-NeRF dataset folder; a `gt/` folder beside the frames (as `riggs synth` writes) adds rig metrics.
@@ -208,7 +208,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         glb.to_string_lossy().into_owned(),
         usd.to_string_lossy().into_owned(),
     );
-    let export = super::Cli::try_parse_from(["riggs", "export", &r, "--glb", &g, "--usd", &u])?;
+    let preview = a.out.join("asset.png").to_string_lossy().into_owned();
+    let export = super::Cli::try_parse_from([
+        "riggs",
+        "export",
+        &r,
+        "--glb",
+        &g,
+        "--usd",
+        &u,
+        "--preview",
+        &preview,
+    ])?;
     super::run(export.command)?;
     let bg = rec.trainer.config.background;
     let (ps, ss) = if rec.test.is_empty() {
