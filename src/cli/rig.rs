@@ -17,8 +17,8 @@ pub struct Args {
     /// Skinning influences per element.
     #[arg(long, default_value_t = 4)]
     pub k: usize,
-    /// Outer solver iterations (poses then weights).
-    #[arg(long, default_value_t = 6)]
+    /// Outer solver iterations (poses then weights) before the pivots are refined.
+    #[arg(long, default_value_t = 2)]
     pub iters: usize,
     /// Frames per second when sampling a glTF clip or a frame folder.
     #[arg(long, default_value_t = 24.0)]
@@ -35,6 +35,9 @@ pub struct Args {
     /// Pivot refinement rounds (0: keep the medial pivots).
     #[arg(long, default_value_t = 3)]
     pub refine_rounds: usize,
+    /// Outer iterations of the warm refit after each pivot refinement and merge round.
+    #[arg(long, default_value_t = 3)]
+    pub refine_iters: usize,
     /// Relative RMSE increase that merging bones may cost (plus 0.02 % of the diagonal).
     #[arg(long, default_value_t = 0.05)]
     pub merge_rel: f64,
@@ -60,6 +63,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     o.fit.iters = a.iters;
     o.fit.pose_elements = a.pose_elements;
     o.refine_rounds = a.refine_rounds;
+    o.refine_iters = a.refine_iters;
     anyhow::ensure!(
         a.merge_rel.is_finite() && a.merge_rel >= 0.0,
         "--merge-rel {} must be a number >= 0",

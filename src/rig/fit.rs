@@ -603,11 +603,16 @@ impl<'a> Problem<'a> {
                 let p2 = self.predict(&g2);
                 let e2 = Self::sse(&p2, target);
                 if e2 < err {
+                    let gain = err - e2;
                     *g = g2;
                     *pred = p2;
                     err = e2;
                     lambda = (lambda * 0.3).max(1e-9);
                     accepted = true;
+                    // Converged: a further iteration would not change the fit measurably.
+                    if gain < 1e-7 * err {
+                        return;
+                    }
                     break;
                 }
                 lambda *= 10.0;
