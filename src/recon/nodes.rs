@@ -334,95 +334,16 @@ pub fn quat_to_mat_backward(q: [f32; 4], dr: &Mat3) -> [f32; 4] {
     [0, 1, 2, 3].map(|a| (gu[a] - d * u[a]) / n)
 }
 
-/// Rotation (rows, f64) that best maps the rows of `a` onto those of `b` in least squares
-/// (Horn's quaternion method: the top eigenvector of a symmetric 4x4, so the result is
-/// always a proper rotation, the same optimum as the SVD/Kabsch solution).
+/// Rotation (rows, f64) that best maps the rows of `a` onto those of `b` in least squares:
+/// the rigging stage's Horn solver (always a proper rotation, the Kabsch optimum).
 pub fn best_rotation(a: &[[f64; 3]], b: &[[f64; 3]]) -> [[f64; 3]; 3] {
-    let mut s = [[0.0f64; 3]; 3];
-    for (p, q) in a.iter().zip(b) {
-        for i in 0..3 {
-            for j in 0..3 {
-                s[i][j] += p[i] * q[j];
-            }
-        }
-    }
-    let [[sxx, sxy, sxz], [syx, syy, syz], [szx, szy, szz]] = s;
-    let mut n = [
-        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
-        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
-        [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
-        [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
-    ];
-    let (vals, vecs) = jacobi_eigen4(&mut n);
-    let mut best = 0;
-    for i in 1..4 {
-        if vals[i] > vals[best] {
-            best = i;
-        }
-    }
-    let [w, x, y, z] = [vecs[0][best], vecs[1][best], vecs[2][best], vecs[3][best]];
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
-}
-
-/// Eigenvalues and eigenvectors (columns) of a symmetric 4x4 by cyclic Jacobi rotations.
-fn jacobi_eigen4(a: &mut [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
-    let mut v = [[0.0f64; 4]; 4];
-    for (i, row) in v.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    for _sweep in 0..50 {
-        let off: f64 = (0..4)
-            .flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i][j] * a[i][j])
-            .sum();
-        if off < 1e-30 {
-            break;
-        }
-        for p in 0..3 {
-            for q in p + 1..4 {
-                if a[p][q].abs() < 1e-300 {
-                    continue;
-                }
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                // signum(0.0) is 1, so equal diagonals rotate by 45 degrees.
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..4 {
-                    let (akp, akq) = (a[k][p], a[k][q]);
-                    a[k][p] = c * akp - s * akq;
-                    a[k][q] = s * akp + c * akq;
-                }
-                for k in 0..4 {
-                    let (apk, aqk) = (a[p][k], a[q][k]);
-                    a[p][k] = c * apk - s * aqk;
-                    a[q][k] = s * apk + c * aqk;
-                }
-                for row in v.iter_mut() {
-                    let (vkp, vkq) = (row[p], row[q]);
-                    row[p] = c * vkp - s * vkq;
-                    row[q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
-    ([a[0][0], a[1][1], a[2][2], a[3][3]], v)
+    use crate::rig::math::{outer, rotation_from_covariance};
+    use glam::{DMat3, DQuat, DVec3};
+    let h = a.iter().zip(b).fold(DMat3::ZERO, |h, (p, q)| {
+        h + outer(DVec3::from(*p), DVec3::from(*q))
+    });
+    let m = DMat3::from_quat(rotation_from_covariance(h, DQuat::IDENTITY, 0.0));
+    [0, 1, 2].map(|r| m.row(r).to_array())
 }
 
 /// Neighbour lists for ARAP: the `k` nearest other nodes of each node.
