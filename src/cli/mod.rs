@@ -5,10 +5,10 @@ mod demo;
 mod eval;
 mod export;
 mod info;
-mod rig;
-mod run;
 mod reconstruct;
 mod render;
+mod rig;
+mod run;
 mod sample;
 mod synth;
 
