@@ -1,71 +1,12 @@
 //! CPU renderer: analytic gradients against central finite differences in f64, f32
 //! against f64, the camera convention, and the hard cases (finite, correct output).
 
+mod common;
+
+use common::{camera, scene, Lcg};
 use glam::Vec3;
 use riggs::render::{self, LogScales, Params, Real};
 use riggs::scene::{Camera, Gaussians, Scales};
-
-/// Deterministic pseudo-random numbers in [0, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-}
-
-fn camera(w: u32, h: u32) -> Camera {
-    Camera::look_at(w, h, 0.9, Vec3::new(0.3, 0.4, 3.0), Vec3::ZERO, Vec3::Y)
-}
-
-fn scene(n: usize, aniso: bool, degree: u8, seed: u64) -> Params<f64> {
-    let mut r = Lcg(seed);
-    let nc = (degree as usize + 1).pow(2);
-    Params {
-        means: (0..n)
-            .map(|_| [r.range(-0.6, 0.6), r.range(-0.5, 0.5), r.range(-0.6, 0.6)])
-            .collect(),
-        log_scales: if aniso {
-            LogScales::Anisotropic(
-                (0..n)
-                    .map(|_| {
-                        [
-                            r.range(-2.6, -1.6),
-                            r.range(-2.6, -1.6),
-                            r.range(-2.6, -1.6),
-                        ]
-                    })
-                    .collect(),
-            )
-        } else {
-            LogScales::Isotropic((0..n).map(|_| r.range(-2.6, -1.8)).collect())
-        },
-        rotations: (0..n)
-            .map(|_| {
-                [
-                    r.range(0.2, 1.0),
-                    r.range(-1.0, 1.0),
-                    r.range(-1.0, 1.0),
-                    r.range(-1.0, 1.0),
-                ]
-            })
-            .collect(),
-        opacity_logits: (0..n).map(|_| r.range(-1.0, 2.5)).collect(),
-        sh_degree: degree,
-        sh: (0..n * nc)
-            .map(|k| {
-                let s = if k % nc == 0 { 1.2 } else { 0.3 };
-                [r.range(-s, s), r.range(-s, s), r.range(-s, s)]
-            })
-            .collect(),
-    }
-}
 
 /// Flat mutable views of every parameter, in a fixed order.
 fn flat(p: &mut Params<f64>) -> Vec<&mut f64> {

@@ -2,6 +2,9 @@
 //! small scenes and the hard cases. Without a wgpu adapter (no GPU and no lavapipe)
 //! each test says so and returns.
 
+mod common;
+
+use common::{camera, Lcg};
 use glam::Vec3;
 use riggs::render::{self, gpu::Gpu, LogScales, Params};
 use riggs::scene::Camera;
@@ -22,62 +25,8 @@ fn gpu() -> Option<&'static Gpu> {
     g
 }
 
-struct Lcg(u64);
-impl Lcg {
-    fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        lo + (hi - lo) * ((self.0 >> 11) as f64 / (1u64 << 53) as f64) as f32
-    }
-}
-
 fn scene(n: usize, aniso: bool, degree: u8, seed: u64) -> Params<f32> {
-    let mut r = Lcg(seed);
-    let nc = (degree as usize + 1).pow(2);
-    Params {
-        means: (0..n)
-            .map(|_| [r.range(-0.6, 0.6), r.range(-0.5, 0.5), r.range(-0.6, 0.6)])
-            .collect(),
-        log_scales: if aniso {
-            LogScales::Anisotropic(
-                (0..n)
-                    .map(|_| {
-                        [
-                            r.range(-2.6, -1.6),
-                            r.range(-2.6, -1.6),
-                            r.range(-2.6, -1.6),
-                        ]
-                    })
-                    .collect(),
-            )
-        } else {
-            LogScales::Isotropic((0..n).map(|_| r.range(-2.6, -1.8)).collect())
-        },
-        rotations: (0..n)
-            .map(|_| {
-                [
-                    r.range(0.2, 1.0),
-                    r.range(-1.0, 1.0),
-                    r.range(-1.0, 1.0),
-                    r.range(-1.0, 1.0),
-                ]
-            })
-            .collect(),
-        opacity_logits: (0..n).map(|_| r.range(-1.0, 2.5)).collect(),
-        sh_degree: degree,
-        sh: (0..n * nc)
-            .map(|k| {
-                let s = if k % nc == 0 { 1.2 } else { 0.3 };
-                [r.range(-s, s), r.range(-s, s), r.range(-s, s)]
-            })
-            .collect(),
-    }
-}
-
-fn camera(w: u32, h: u32) -> Camera {
-    Camera::look_at(w, h, 0.9, Vec3::new(0.3, 0.4, 3.0), Vec3::ZERO, Vec3::Y)
+    common::scene(n, aniso, degree, seed).cast()
 }
 
 fn one(mean: [f32; 3], log_scale: f32, logit: f32) -> Params<f32> {
@@ -138,9 +87,15 @@ fn agree(g: &Gpu, p: &Params<f32>, cam: &Camera, bg: [f32; 3]) {
     let npix = cpu.alpha.len();
     let mut r = Lcg(5);
     let d_rgb: Vec<[f32; 3]> = (0..npix)
-        .map(|_| [r.range(-1.0, 1.0), r.range(-1.0, 1.0), r.range(-1.0, 1.0)])
+        .map(|_| {
+            [
+                r.rangef(-1.0, 1.0),
+                r.rangef(-1.0, 1.0),
+                r.rangef(-1.0, 1.0),
+            ]
+        })
         .collect();
-    let d_alpha: Vec<f32> = (0..npix).map(|_| r.range(-1.0, 1.0)).collect();
+    let d_alpha: Vec<f32> = (0..npix).map(|_| r.rangef(-1.0, 1.0)).collect();
     let gc = render::backward(p, cam, &cpu, &d_rgb, &d_alpha).unwrap();
     let gg = g.backward(p, cam, &gpu, &d_rgb, &d_alpha).unwrap();
     for ((what, a), (_, b)) in flat(&gc).into_iter().zip(flat(&gg)) {
@@ -200,7 +155,13 @@ fn many_gaussians_in_one_tile_agree() {
     let mut p = scene(n, false, 0, 6);
     let mut r = Lcg(8);
     p.means = (0..n)
-        .map(|_| [r.range(-0.8, 0.8), r.range(-0.8, 0.8), r.range(-0.3, 0.3)])
+        .map(|_| {
+            [
+                r.rangef(-0.8, 0.8),
+                r.rangef(-0.8, 0.8),
+                r.rangef(-0.3, 0.3),
+            ]
+        })
         .collect();
     p.log_scales = LogScales::Isotropic(vec![-1.5; n]);
     p.opacity_logits = vec![0.0; n];

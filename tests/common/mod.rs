@@ -1,0 +1,74 @@
+//! Scene builders shared by the renderer tests (CPU and wgpu).
+
+use glam::Vec3;
+use riggs::render::{LogScales, Params};
+use riggs::scene::Camera;
+
+/// Deterministic pseudo-random numbers in [0, 1).
+pub struct Lcg(pub u64);
+impl Lcg {
+    pub fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+    /// `range` in f32 (the wgpu tests work in f32).
+    #[allow(dead_code)]
+    pub fn rangef(&mut self, lo: f32, hi: f32) -> f32 {
+        self.range(lo as f64, hi as f64) as f32
+    }
+}
+
+/// The test camera: a little above and to the side of the origin, looking at it.
+pub fn camera(w: u32, h: u32) -> Camera {
+    Camera::look_at(w, h, 0.9, Vec3::new(0.3, 0.4, 3.0), Vec3::ZERO, Vec3::Y)
+}
+
+/// `n` random Gaussians around the origin (anisotropic or not, SH of `degree`), in f64.
+pub fn scene(n: usize, aniso: bool, degree: u8, seed: u64) -> Params<f64> {
+    let mut r = Lcg(seed);
+    let nc = (degree as usize + 1).pow(2);
+    Params {
+        means: (0..n)
+            .map(|_| [r.range(-0.6, 0.6), r.range(-0.5, 0.5), r.range(-0.6, 0.6)])
+            .collect(),
+        log_scales: if aniso {
+            LogScales::Anisotropic(
+                (0..n)
+                    .map(|_| {
+                        [
+                            r.range(-2.6, -1.6),
+                            r.range(-2.6, -1.6),
+                            r.range(-2.6, -1.6),
+                        ]
+                    })
+                    .collect(),
+            )
+        } else {
+            LogScales::Isotropic((0..n).map(|_| r.range(-2.6, -1.8)).collect())
+        },
+        rotations: (0..n)
+            .map(|_| {
+                [
+                    r.range(0.2, 1.0),
+                    r.range(-1.0, 1.0),
+                    r.range(-1.0, 1.0),
+                    r.range(-1.0, 1.0),
+                ]
+            })
+            .collect(),
+        opacity_logits: (0..n).map(|_| r.range(-1.0, 2.5)).collect(),
+        sh_degree: degree,
+        sh: (0..n * nc)
+            .map(|k| {
+                let s = if k % nc == 0 { 1.2 } else { 0.3 };
+                [r.range(-s, s), r.range(-s, s), r.range(-s, s)]
+            })
+            .collect(),
+    }
+}
