@@ -71,12 +71,30 @@ const SKIN: [f32; 3] = [0.62, 0.7, 0.82];
 /// Bone colour.
 const BONE: [f32; 4] = [0.85, 0.15, 0.1, 1.0];
 
-/// The times a preview shows: the first clip's start and the middle of its range.
+/// The times a preview shows: the first clip's start and, of 32 times over the clip, the
+/// pose whose skinned mesh lies farthest from the start's (so a periodic motion, whose middle often
+/// repeats its start, still shows two different poses).
 pub fn preview_times(a: &SkinnedAsset) -> [f32; 2] {
-    match a.clips.first().and_then(|c| c.range()) {
-        Some((lo, hi)) => [lo, 0.5 * (lo + hi)],
-        None => [0.0, 0.0],
-    }
+    let Some((clip, (lo, hi))) = a.clips.first().and_then(|c| Some((c, c.range()?))) else {
+        return [0.0, 0.0];
+    };
+    let start = a.skinned_mesh(clip, lo);
+    let spread = |t: f32| -> f64 {
+        let pose = a.skinned_mesh(clip, t);
+        pose.iter()
+            .zip(&start)
+            .map(|(p, q)| (0..3).map(|i| ((p[i] - q[i]) as f64).powi(2)).sum::<f64>())
+            .sum()
+    };
+    // A still clip (or one without a mesh) shows its middle, as before.
+    let far = (1..=32)
+        .map(|k| lo + (hi - lo) * k as f32 / 32.0)
+        .map(|t| (t, spread(t)))
+        .fold(
+            (0.5 * (lo + hi), 0.0),
+            |best, x| if x.1 > best.1 { x } else { best },
+        );
+    [lo, far.0]
 }
 
 /// Draws `a`'s mesh at `times` side by side (each panel `width` x `height`), shaded, with
@@ -270,10 +288,21 @@ mod tests {
     }
 
     #[test]
+    fn a_periodic_clip_previews_a_different_pose_than_its_start() {
+        // Two swings in one clip: the middle repeats the start, the quarter is bent.
+        let mut a = bent_box();
+        let (s, c) = (0.5f32.sin(), 0.5f32.cos());
+        let (id, bent) = ([0.0, 0.0, 0.0, 1.0], [s, 0.0, 0.0, c]);
+        a.clips[0].channels[0].times = vec![0.0, 0.25, 0.5, 0.75, 1.0];
+        a.clips[0].channels[0].values = ChannelValues::Rotation(vec![id, bent, id, bent, id]);
+        assert_eq!(preview_times(&a), [0.0, 0.25]);
+    }
+
+    #[test]
     fn two_panels_differ_and_show_bones_and_mesh() {
         let a = bent_box();
-        let t = preview_times(&a);
-        assert_eq!(t, [0.0, 0.5]);
+        // The swing grows over the clip, so the pose farthest from the start is its end.
+        assert_eq!(preview_times(&a), [0.0, 1.0]);
         let img = render_preview(&a, [0.0, 1.0], 64, 48).unwrap();
         assert_eq!((img.width, img.height), (128, 48));
         let panel = |k: u32| -> Vec<[f32; 4]> {
