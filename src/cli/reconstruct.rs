@@ -11,7 +11,22 @@ use std::path::{Path, PathBuf};
     after_help = "Trains dynamic Gaussians driven by control nodes (RigGS stage 1) on a D-NeRF dataset.\nWrites DIR/checkpoint.bin (every --checkpoint-every iterations; --resume continues from it),\nDIR/recon.json (test PSNR/SSIM, training curve), DIR/gaussians.ply (canonical) and\nDIR/test_*.png (renders of test views beside the truth), DIR/training.png (loss and PSNR\nagainst iterations and seconds).\n\nExamples:\n  riggs reconstruct out/snake --out out/snake-recon --quick\n  riggs reconstruct ../shared/data/video/cesiumman --out out/cesium-recon --resume"
 )]
 pub struct Args {
-    /// D-NeRF dataset folder (transforms_train.json, ...; RGBA frames).
+    /// What to reconstruct and how (shared with `riggs run`).
+    #[command(flatten)]
+    pub common: Common,
+    /// Iterations between checkpoints.
+    #[arg(long, default_value_t = 500)]
+    pub checkpoint_every: usize,
+    /// Print the metrics as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The reconstruction options `riggs reconstruct` and `riggs run` share.
+#[derive(clap::Args, Clone)]
+pub struct Common {
+    /// D-NeRF dataset folder (transforms_train.json, ...; RGBA frames); a `gt/` folder beside the
+    /// frames (as `riggs synth` writes) adds metrics against ground truth.
     pub dataset: PathBuf,
     /// Output folder.
     #[arg(long)]
@@ -25,12 +40,9 @@ pub struct Args {
     /// Downscale frames so their longer side is at most this (0: full size).
     #[arg(long)]
     pub max_side: Option<u32>,
-    /// Continue from DIR/checkpoint.bin when it exists.
+    /// Continue an interrupted reconstruction from its checkpoint when it exists.
     #[arg(long)]
     pub resume: bool,
-    /// Iterations between checkpoints.
-    #[arg(long, default_value_t = 500)]
-    pub checkpoint_every: usize,
     /// Seconds per unit of the dataset's normalised time (the clip length). Default: from the
     /// ground truth (gt/ground_truth.json times, gt/joints.json duration_s), else 1 s.
     #[arg(long)]
@@ -42,9 +54,6 @@ pub struct Args {
     /// background; evaluation stays on the preset's colour).
     #[arg(long)]
     pub random_background: bool,
-    /// Print the metrics as one JSON object.
-    #[arg(long)]
-    pub json: bool,
 }
 
 /// The clip length (seconds per unit of normalised time) and where it came from.
@@ -124,16 +133,16 @@ pub struct Outcome {
 
 /// Settings of a preset after the overrides.
 pub fn config(a: &Args) -> TrainConfig {
-    let mut c = if a.quick {
+    let mut c = if a.common.quick {
         TrainConfig::quick()
     } else {
         TrainConfig::default()
     };
-    if let Some(i) = a.iterations {
+    if let Some(i) = a.common.iterations {
         c.iterations = i;
     }
-    c.random_background |= a.random_background;
-    if let Some(w) = a.arap {
+    c.random_background |= a.common.random_background;
+    if let Some(w) = a.common.arap {
         c.arap_weight = w;
         c.arap_until = 1.0;
     }
@@ -142,14 +151,24 @@ pub fn config(a: &Args) -> TrainConfig {
 
 /// Loads, trains, evaluates and writes the reconstruction's files.
 pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
-    anyhow::ensure!(a.iterations != Some(0), "--iterations must be at least 1");
-    let ds = dnerf::read(&a.dataset)
-        .with_context(|| format!("{}: cannot read the dataset", a.dataset.display()))?;
-    let max_side = a.max_side.unwrap_or(if a.quick { 100 } else { 200 });
+    anyhow::ensure!(
+        a.common.iterations != Some(0),
+        "--iterations must be at least 1"
+    );
+    let ds = dnerf::read(&a.common.dataset)
+        .with_context(|| format!("{}: cannot read the dataset", a.common.dataset.display()))?;
+    let max_side = a
+        .common
+        .max_side
+        .unwrap_or(if a.common.quick { 100 } else { 200 });
     let factor = factor_for(ds.width.max(ds.height), max_side);
     let cfg = config(a);
-    let train = load_views(&ds, "train", factor, cfg.background, true)
-        .with_context(|| format!("{}: cannot load the training frames", a.dataset.display()))?;
+    let train = load_views(&ds, "train", factor, cfg.background, true).with_context(|| {
+        format!(
+            "{}: cannot load the training frames",
+            a.common.dataset.display()
+        )
+    })?;
     let test_split = if ds.split("test").is_empty() {
         "val"
     } else {
@@ -161,28 +180,28 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
         load_views(&ds, test_split, factor, cfg.background, false).with_context(|| {
             format!(
                 "{}: cannot load the {test_split} frames",
-                a.dataset.display()
+                a.common.dataset.display()
             )
         })?
     };
     let times: Vec<f32> = train.iter().map(|v| v.time).collect();
-    let duration = clip_duration(&a.dataset, &times, a.duration)?;
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("{}: cannot create", a.out.display()))?;
+    let duration = clip_duration(&a.common.dataset, &times, a.common.duration)?;
+    std::fs::create_dir_all(&a.common.out)
+        .with_context(|| format!("{}: cannot create", a.common.out.display()))?;
     let opts = FitOptions {
-        checkpoint: Some(a.out.join("checkpoint.bin")),
+        checkpoint: Some(a.common.out.join("checkpoint.bin")),
         checkpoint_every: a.checkpoint_every,
-        resume: a.resume,
+        resume: a.common.resume,
         ..FitOptions::default()
     };
     let trainer = fit(cfg.clone(), &train, &opts)
-        .with_context(|| format!("{}: reconstruction failed", a.dataset.display()))?;
+        .with_context(|| format!("{}: reconstruction failed", a.common.dataset.display()))?;
     let (psnr, ssim) = if test.is_empty() {
         (f64::NAN, f64::NAN)
     } else {
         evaluate(&trainer.model, &test, cfg.background)?
     };
-    write_outputs(&a.out, &trainer, &test, psnr, ssim, duration)?;
+    write_outputs(&a.common.out, &trainer, &test, psnr, ssim, duration)?;
     let seconds = trainer.seconds;
     if !a.json {
         eprintln!(

@@ -5,7 +5,6 @@ use riggs::recon::data::View;
 use riggs::recon::model::Model;
 use riggs::render::{self, loss, Params};
 use riggs::rig::{compare_ground_truth, fit, plot, rig_bones, rig_motion, Rig, RigOptions};
-use std::path::PathBuf;
 
 /// Arguments of `riggs run`.
 #[derive(clap::Args)]
@@ -13,35 +12,9 @@ use std::path::PathBuf;
     after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> export. Writes OUT/recon (checkpoint, renders, recon.json, training.png),\nOUT/skinned_*.png (rig-driven test renders beside the truth),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda, OUT/asset.png (the exported asset at two\nframes) and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
 )]
 pub struct Args {
-    /// D-NeRF dataset folder; a `gt/` folder beside the frames (as `riggs synth` writes) adds rig metrics.
-    pub dataset: PathBuf,
-    /// Output folder.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// The short preset (demos) instead of the default.
-    #[arg(long)]
-    pub quick: bool,
-    /// Override the preset's iteration count.
-    #[arg(long)]
-    pub iterations: Option<usize>,
-    /// Downscale frames so their longer side is at most this (0: full size).
-    #[arg(long)]
-    pub max_side: Option<u32>,
-    /// Continue an interrupted reconstruction from OUT/recon/checkpoint.bin.
-    #[arg(long)]
-    pub resume: bool,
-    /// Clip length in seconds (the dataset's times are normalised to [0, 1]). Default: from
-    /// the ground truth (gt/ground_truth.json times, gt/joints.json duration_s), else 1 s per
-    /// unit of normalised time; the metrics JSON says which (duration_seconds, duration_source).
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// ARAP weight on the nodes, decaying over the whole run instead of the first quarter.
-    #[arg(long)]
-    pub arap: Option<f32>,
-    /// Train on a random background colour each iteration (less overfitting of the
-    /// background; evaluation stays on the preset's colour).
-    #[arg(long)]
-    pub random_background: bool,
+    /// What to reconstruct and how (as `riggs reconstruct`; its files go to OUT/recon).
+    #[command(flatten)]
+    pub common: reconstruct::Common,
     /// Print the metrics as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -105,16 +78,11 @@ fn evaluate_skinned(
 pub fn run(a: Args) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let rec = reconstruct::reconstruct(&reconstruct::Args {
-        dataset: a.dataset.clone(),
-        out: a.out.join("recon"),
-        quick: a.quick,
-        iterations: a.iterations,
-        max_side: a.max_side,
-        resume: a.resume,
+        common: reconstruct::Common {
+            out: a.common.out.join("recon"),
+            ..a.common.clone()
+        },
         checkpoint_every: 500,
-        duration: a.duration,
-        random_background: a.random_background,
-        arap: a.arap,
         json: a.json,
     })?;
     let duration = rec.duration;
@@ -137,14 +105,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Some(model.canonical()),
         &RigOptions::default(),
     )
-    .with_context(|| format!("{}: cannot rig the reconstruction", a.dataset.display()))?;
+    .with_context(|| {
+        format!(
+            "{}: cannot rig the reconstruction",
+            a.common.dataset.display()
+        )
+    })?;
     let mut rig = res.rig;
     if let Some(g) = &mut rig.gaussians {
         // Splats at the rig's rest pose, not the canonical space of the reconstruction.
         g.positions = rig.rest_points.clone();
     }
     let mut metrics = res.metrics;
-    let gt_dir = a.dataset.join("gt");
+    let gt_dir = a.common.dataset.join("gt");
     let mut gt_note = None;
     if gt_dir.is_dir() {
         match riggs::io::ground_truth::read(&gt_dir) {
@@ -197,18 +170,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(n) = &gt_note {
         eprintln!("note: {n}");
     }
-    let rig_dir = a.out.join("rig");
+    let rig_dir = a.common.out.join("rig");
     rig.save(&rig_dir)
         .with_context(|| format!("{}: cannot write the rig", rig_dir.display()))?;
     plot::write_pictures(&rig, &rig_dir)?;
-    let glb = a.out.join("asset.glb");
-    let usd = a.out.join("asset.usda");
+    let glb = a.common.out.join("asset.glb");
+    let usd = a.common.out.join("asset.usda");
     let (r, g, u) = (
         rig_dir.to_string_lossy().into_owned(),
         glb.to_string_lossy().into_owned(),
         usd.to_string_lossy().into_owned(),
     );
-    let preview = a.out.join("asset.png").to_string_lossy().into_owned();
+    let preview = a
+        .common
+        .out
+        .join("asset.png")
+        .to_string_lossy()
+        .into_owned();
     let export = super::Cli::try_parse_from([
         "riggs",
         "export",
@@ -225,7 +203,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let (ps, ss) = if rec.test.is_empty() {
         (f64::NAN, f64::NAN)
     } else {
-        evaluate_skinned(&rig, model, &rec.test, bg, duration.seconds, &a.out)?
+        evaluate_skinned(&rig, model, &rec.test, bg, duration.seconds, &a.common.out)?
     };
     let json = serde_json::json!({
         "psnr_nodes": finite(rec.psnr),
@@ -243,7 +221,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "note": gt_note,
     });
     let text = serde_json::to_string_pretty(&json)?;
-    riggs::io::write_atomic(&a.out.join("metrics.json"), text.as_bytes())?;
+    riggs::io::write_atomic(&a.common.out.join("metrics.json"), text.as_bytes())?;
     if a.json {
         println!("{}", serde_json::to_string(&json)?);
     } else {
