@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{camera, scene, Lcg};
+use common::{camera, one, scene, Lcg};
 use glam::Vec3;
 use riggs::render::{self, LogScales, Params, Real};
 use riggs::scene::{Camera, Gaussians, Scales};
@@ -154,17 +154,6 @@ fn f32_matches_f64() {
             g64[k],
             g32[k]
         );
-    }
-}
-
-fn one(mean: [f32; 3], log_scale: f32, logit: f32) -> Params<f32> {
-    Params {
-        means: vec![mean],
-        log_scales: LogScales::Isotropic(vec![log_scale]),
-        rotations: vec![[1.0, 0.0, 0.0, 0.0]],
-        opacity_logits: vec![logit],
-        sh_degree: 0,
-        sh: vec![[1.0, 0.0, -1.0]],
     }
 }
 

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{camera, Lcg};
+use common::{camera, one, Lcg};
 use glam::Vec3;
 use riggs::render::{self, gpu::Gpu, LogScales, Params};
 use riggs::scene::Camera;
@@ -27,17 +27,6 @@ fn gpu() -> Option<&'static Gpu> {
 
 fn scene(n: usize, aniso: bool, degree: u8, seed: u64) -> Params<f32> {
     common::scene(n, aniso, degree, seed).cast()
-}
-
-fn one(mean: [f32; 3], log_scale: f32, logit: f32) -> Params<f32> {
-    Params {
-        means: vec![mean],
-        log_scales: LogScales::Isotropic(vec![log_scale]),
-        rotations: vec![[1.0, 0.0, 0.0, 0.0]],
-        opacity_logits: vec![logit],
-        sh_degree: 0,
-        sh: vec![[1.0, 0.0, -1.0]],
-    }
 }
 
 /// Largest difference of two arrays, relative to the larger of 1 and their largest magnitude.

@@ -72,3 +72,15 @@ pub fn scene(n: usize, aniso: bool, degree: u8, seed: u64) -> Params<f64> {
             .collect(),
     }
 }
+
+/// One isotropic, SH-degree-0 Gaussian (f32) at `mean`.
+pub fn one(mean: [f32; 3], log_scale: f32, logit: f32) -> Params<f32> {
+    Params {
+        means: vec![mean],
+        log_scales: LogScales::Isotropic(vec![log_scale]),
+        rotations: vec![[1.0, 0.0, 0.0, 0.0]],
+        opacity_logits: vec![logit],
+        sh_degree: 0,
+        sh: vec![[1.0, 0.0, -1.0]],
+    }
+}
