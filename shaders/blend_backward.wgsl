@@ -2,26 +2,8 @@
 // back to front, each invocation undoing its pixel's blend (as raster::backward_tile on
 // the CPU). The 9 per-splat gradients are summed over the tile in workgroup memory and
 // added to the splat's totals with integer-encoded f32 atomics (compare-and-swap).
+// Layouts, bindings 0-3 and the alpha bounds come from blend_common.wgsl, prepended by gpu.rs.
 
-struct Splat {
-    a: vec4<f32>,
-    b: vec4<f32>,
-    c: vec4<f32>,
-    rect: vec4<u32>,
-}
-
-struct Frame {
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    _pad: u32,
-    bg: vec4<f32>,
-}
-
-@group(0) @binding(0) var<uniform> frame: Frame;
-@group(0) @binding(1) var<storage, read> splats: array<Splat>;
-@group(0) @binding(2) var<storage, read> tile_start: array<u32>;
-@group(0) @binding(3) var<storage, read> entries: array<u32>;
 // Per pixel: final transmittance, n_contrib (bits), unused, unused.
 @group(0) @binding(4) var<storage, read> pix_state: array<vec2<f32>>;
 // Per pixel: dL/dr, dL/dg, dL/db, dL/dalpha.
@@ -29,8 +11,6 @@ struct Frame {
 // 9 f32 (as bits) per splat: du, dv, da, db, dc, dopacity, dr, dg, db.
 @group(0) @binding(6) var<storage, read_write> grads: array<atomic<u32>>;
 
-const ALPHA_MIN: f32 = 0.003921569; // 1/255
-const ALPHA_MAX: f32 = 0.99;
 
 var<workgroup> red: array<array<f32, 256>, 9>;
 var<workgroup> max_last: atomic<u32>;

@@ -1,35 +1,12 @@
 // Front-to-back blend of depth-sorted splats, one workgroup per 16x16 tile and one
 // invocation per pixel. Mirrors raster::forward_tile on the CPU (same tests, same order).
+// Layouts, bindings 0-3 and the alpha bounds come from blend_common.wgsl, prepended by gpu.rs.
 
-struct Splat {
-    // x, y, conic a, conic b, conic c, opacity, r, g
-    a: vec4<f32>,
-    b: vec4<f32>,
-    // b, depth, (unused), (unused)
-    c: vec4<f32>,
-    // pixel box [x0, y0, x1, y1)
-    rect: vec4<u32>,
-}
-
-struct Frame {
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    _pad: u32,
-    bg: vec4<f32>,
-}
-
-@group(0) @binding(0) var<uniform> frame: Frame;
-@group(0) @binding(1) var<storage, read> splats: array<Splat>;
-@group(0) @binding(2) var<storage, read> tile_start: array<u32>;
-@group(0) @binding(3) var<storage, read> entries: array<u32>;
 // Per pixel: r, g, b, alpha.
 @group(0) @binding(4) var<storage, read_write> out_rgba: array<vec4<f32>>;
 // Per pixel: depth, final transmittance, n_contrib (bits), unused.
 @group(0) @binding(5) var<storage, read_write> out_state: array<vec4<f32>>;
 
-const ALPHA_MIN: f32 = 0.003921569; // 1/255
-const ALPHA_MAX: f32 = 0.99;
 const T_MIN: f32 = 0.0001;
 const BATCH: u32 = 128u;
 

@@ -99,11 +99,17 @@ impl Gpu {
         };
         let forward = pipeline(
             "blend_forward",
-            include_str!("../../shaders/blend_forward.wgsl"),
+            concat!(
+                include_str!("../../shaders/blend_common.wgsl"),
+                include_str!("../../shaders/blend_forward.wgsl")
+            ),
         );
         let backward = pipeline(
             "blend_backward",
-            include_str!("../../shaders/blend_backward.wgsl"),
+            concat!(
+                include_str!("../../shaders/blend_common.wgsl"),
+                include_str!("../../shaders/blend_backward.wgsl")
+            ),
         );
         Ok(Some(Gpu {
             device,
