@@ -1,8 +1,10 @@
 // Reverse of blend_forward.wgsl: one workgroup per 16x16 tile walks the tile's splats
 // back to front, each invocation undoing its pixel's blend (as raster::backward_tile on
-// the CPU). The 9 per-splat gradients are summed over the tile in workgroup memory and
-// added to the splat's totals with integer-encoded f32 atomics (compare-and-swap).
-// Layouts, bindings 0-3 and the alpha bounds come from blend_common.wgsl, prepended by gpu.rs.
+// the CPU). `accumulate` (blend_reduce_subgroup.wgsl or blend_reduce_workgroup.wgsl,
+// prepended by gpu.rs) sums the 9 per-splat gradients over the tile's pixels and adds
+// them to the splat's totals with `add_f32`.
+// Layouts and alpha bounds come from splat.wgsl, bindings 0-3 from blend_common.wgsl
+// (both prepended by gpu.rs).
 
 // Per pixel: final transmittance, n_contrib (bits), unused, unused.
 @group(0) @binding(4) var<storage, read> pix_state: array<vec2<f32>>;
@@ -12,9 +14,9 @@
 @group(0) @binding(6) var<storage, read_write> grads: array<atomic<u32>>;
 
 
-var<workgroup> red: array<array<f32, 256>, 9>;
 var<workgroup> max_last: atomic<u32>;
 
+// Adds `v` to the f32 stored as bits at `grads[i]` (compare-and-swap: portable f32 atomics).
 fn add_f32(i: u32, v: f32) {
     var old = atomicLoad(&grads[i]);
     loop {
@@ -65,15 +67,7 @@ fn main(
         let j = jj - 1u;
         let gi = entries[start + j];
         let s = splats[gi];
-        var g0 = 0.0;
-        var g1 = 0.0;
-        var g2 = 0.0;
-        var g3 = 0.0;
-        var g4 = 0.0;
-        var g5 = 0.0;
-        var g6 = 0.0;
-        var g7 = 0.0;
-        var g8 = 0.0;
+        var g: array<f32, 9>;
         let in_rect = x >= s.rect.x && x < s.rect.z && y >= s.rect.y && y < s.rect.w;
         if inside && in_rect && j < last {
             let dx = s.a.x - px;
@@ -89,46 +83,22 @@ fn main(
                 let ti = t * inv;
                 let w = a * ti;
                 let dl_da = da * tfin * inv + ti * dot(col - acc, dc);
-                g6 = w * dc.x;
-                g7 = w * dc.y;
-                g8 = w * dc.z;
+                g[6] = w * dc.x;
+                g[7] = w * dc.y;
+                g[8] = w * dc.z;
                 acc = a * col + (1.0 - a) * acc;
                 t = ti;
                 if raw <= ALPHA_MAX {
-                    g5 = gauss * dl_da;
+                    g[5] = gauss * dl_da;
                     let dp = -a * dl_da;
-                    g0 = dp * (s.a.z * dx + bdy);
-                    g1 = dp * (s.a.w * dx + s.b.x * dy);
-                    g2 = dp * 0.5 * dx * dx;
-                    g3 = dp * dx * dy;
-                    g4 = dp * 0.5 * dy * dy;
+                    g[0] = dp * (s.a.z * dx + bdy);
+                    g[1] = dp * (s.a.w * dx + s.b.x * dy);
+                    g[2] = dp * 0.5 * dx * dx;
+                    g[3] = dp * dx * dy;
+                    g[4] = dp * 0.5 * dy * dy;
                 }
             }
         }
-        red[0][li] = g0;
-        red[1][li] = g1;
-        red[2][li] = g2;
-        red[3][li] = g3;
-        red[4][li] = g4;
-        red[5][li] = g5;
-        red[6][li] = g6;
-        red[7][li] = g7;
-        red[8][li] = g8;
-        workgroupBarrier();
-        for (var step = 128u; step > 0u; step >>= 1u) {
-            if li < step {
-                for (var k = 0u; k < 9u; k++) {
-                    red[k][li] += red[k][li + step];
-                }
-            }
-            workgroupBarrier();
-        }
-        if li < 9u {
-            let v = red[li][0];
-            if v != 0.0 {
-                add_f32(gi * 9u + li, v);
-            }
-        }
-        workgroupBarrier();
+        accumulate(gi, g, li);
     }
 }

@@ -1,6 +1,7 @@
 // Front-to-back blend of depth-sorted splats, one workgroup per 16x16 tile and one
 // invocation per pixel. Mirrors raster::forward_tile on the CPU (same tests, same order).
-// Layouts, bindings 0-3 and the alpha bounds come from blend_common.wgsl, prepended by gpu.rs.
+// Layouts and alpha bounds come from splat.wgsl, bindings 0-3 from blend_common.wgsl
+// (both prepended by gpu.rs).
 
 // Per pixel: r, g, b, alpha.
 @group(0) @binding(4) var<storage, read_write> out_rgba: array<vec4<f32>>;
