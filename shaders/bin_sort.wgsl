@@ -14,6 +14,10 @@ const LOCAL: u32 = 1024u;
 var<workgroup> l_keys: array<u32, 1024>;
 var<workgroup> l_ids: array<u32, 1024>;
 
+// Invocations per tile: few, because a barrier costs in proportion to the workgroup's
+// size on CPU implementations (lavapipe), and each invocation has many compares anyway.
+const THREADS: u32 = 64u;
+
 // The compare of pair `q` of the step with distance `j` in the stage of size `k`.
 fn pair(q: u32, j: u32, k: u32) -> vec2<u32> {
     let a = (q / j) * 2u * j + q % j;
@@ -28,7 +32,15 @@ fn less(ka: u32, ia: u32, kb: u32, ib: u32) -> bool {
     return ka < kb || (ka == kb && ia < ib);
 }
 
-@compute @workgroup_size(256, 1, 1)
+// The distance of the step after (k, j).
+fn next_j(k: u32, j: u32) -> u32 {
+    return select(j / 2u, k, j == 1u);
+}
+
+// Invocation `li` takes the `pp` consecutive pairs from `li * pp`: a step with distance
+// j <= pp then stays inside the invocation's own 2 pp elements, so consecutive such
+// steps need no barrier between them.
+@compute @workgroup_size(64, 1, 1)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let t = wg.y * grid.groups_x + wg.x;
     if t >= grid.ntiles {
@@ -43,15 +55,17 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     while p < n {
         p <<= 1u;
     }
+    let half = p / 2u;
+    let pp = max(half / THREADS, 1u);
     if n <= LOCAL {
-        for (var e = li; e < n; e += 256u) {
+        for (var e = li; e < n; e += THREADS) {
             l_keys[e] = depth_keys[lo + e];
             l_ids[e] = entries[lo + e];
         }
         workgroupBarrier();
         for (var k = 2u; k <= p; k <<= 1u) {
             for (var j = k / 2u; j > 0u; j >>= 1u) {
-                for (var q = li; q < p / 2u; q += 256u) {
+                for (var q = li * pp; q < min(li * pp + pp, half); q++) {
                     let ab = pair(q, j, k);
                     if ab.y < n && less(l_keys[ab.y], l_ids[ab.y], l_keys[ab.x], l_ids[ab.x]) {
                         let kk = l_keys[ab.x];
@@ -62,10 +76,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                         l_ids[ab.y] = ii;
                     }
                 }
-                workgroupBarrier();
+                if j > pp || next_j(k, j) > pp {
+                    workgroupBarrier();
+                }
             }
         }
-        for (var e = li; e < n; e += 256u) {
+        for (var e = li; e < n; e += THREADS) {
             depth_keys[lo + e] = l_keys[e];
             entries[lo + e] = l_ids[e];
         }
@@ -73,7 +89,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     }
     for (var k = 2u; k <= p; k <<= 1u) {
         for (var j = k / 2u; j > 0u; j >>= 1u) {
-            for (var q = li; q < p / 2u; q += 256u) {
+            for (var q = li * pp; q < min(li * pp + pp, half); q++) {
                 let ab = pair(q, j, k);
                 let a = lo + ab.x;
                 let b = lo + ab.y;
@@ -86,7 +102,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
                     entries[b] = ii;
                 }
             }
-            storageBarrier();
+            if j > pp || next_j(k, j) > pp {
+                storageBarrier();
+            }
         }
     }
 }
