@@ -1,6 +1,7 @@
-//! wgpu backend against the CPU backend: images and gradients agree within 1e-4 on
-//! small scenes and the hard cases. Without a wgpu adapter (no GPU and no lavapipe)
-//! each test says so and returns.
+//! wgpu backend against the CPU backend: images, binning counts and gradients agree
+//! within 1e-4 on small scenes and the hard cases, and each backend's backward accepts
+//! the other's forward output. Without a wgpu adapter (no GPU and no lavapipe) each
+//! test says so and returns.
 
 mod common;
 
@@ -61,10 +62,13 @@ fn flat(p: &Params<f32>) -> Vec<(&'static str, Vec<f32>)> {
     ]
 }
 
-/// Renders and differentiates `p` on both backends and asserts they agree within 1e-4.
+/// Renders and differentiates `p` on both backends (and across them: the backward of
+/// one on the forward output of the other) and asserts they agree within 1e-4.
 fn agree(g: &Gpu, p: &Params<f32>, cam: &Camera, bg: [f32; 3]) {
     let cpu = render::forward(p, cam, bg).unwrap();
     let gpu = g.forward(p, cam, bg).unwrap();
+    // The GPU's projection culls and bins exactly as the CPU's.
+    assert_eq!(cpu.stats(), gpu.stats(), "binning counts");
     let rgb = |o: &render::RenderOutput<f32>| o.rgb.iter().flatten().copied().collect::<Vec<_>>();
     for (what, d) in [
         ("rgb", rel_diff("rgb", &rgb(&cpu), &rgb(&gpu))),
@@ -87,9 +91,17 @@ fn agree(g: &Gpu, p: &Params<f32>, cam: &Camera, bg: [f32; 3]) {
     let d_alpha: Vec<f32> = (0..npix).map(|_| r.rangef(-1.0, 1.0)).collect();
     let gc = render::backward(p, cam, &cpu, &d_rgb, &d_alpha).unwrap();
     let gg = g.backward(p, cam, &gpu, &d_rgb, &d_alpha).unwrap();
-    for ((what, a), (_, b)) in flat(&gc).into_iter().zip(flat(&gg)) {
-        let d = rel_diff(what, &a, &b);
-        assert!(d <= 1e-4, "d {what}: CPU and GPU differ by {d:e}");
+    let g_cpu_of_gpu = render::backward(p, cam, &gpu, &d_rgb, &d_alpha).unwrap();
+    let g_gpu_of_cpu = g.backward(p, cam, &cpu, &d_rgb, &d_alpha).unwrap();
+    for (pair, other) in [
+        ("GPU", &gg),
+        ("CPU backward of the GPU forward", &g_cpu_of_gpu),
+        ("GPU backward of the CPU forward", &g_gpu_of_cpu),
+    ] {
+        for ((what, a), (_, b)) in flat(&gc).into_iter().zip(flat(other)) {
+            let d = rel_diff(what, &a, &b);
+            assert!(d <= 1e-4, "d {what}: CPU and {pair} differ by {d:e}");
+        }
     }
 }
 
@@ -99,6 +111,48 @@ fn small_scenes_agree() {
     agree(g, &scene(40, false, 0, 1), &camera(37, 29), [0.2, 0.5, 0.9]);
     agree(g, &scene(40, false, 1, 2), &camera(48, 48), [0.0; 3]);
     agree(g, &scene(30, true, 3, 3), &camera(33, 40), [1.0; 3]);
+}
+
+#[test]
+fn larger_scenes_agree() {
+    let Some(g) = gpu() else { return };
+    // Many tiles with lists of hundreds, SH degree 2, both covariance kinds.
+    agree(g, &scene(1500, false, 2, 11), &camera(70, 52), [0.3, 0.3, 0.3]);
+    agree(g, &scene(1500, true, 2, 12), &camera(52, 70), [0.0; 3]);
+}
+
+#[test]
+fn near_plane_off_screen_and_ties_agree() {
+    let Some(g) = gpu() else { return };
+    let cam = camera(40, 40);
+    let eye = Vec3::new(0.3, 0.4, 3.0);
+    let ahead = (Vec3::ZERO - eye).normalize();
+    let at = |depth: f32, side: f32| {
+        let p = eye + depth * ahead + side * Vec3::X;
+        [p.x, p.y, p.z]
+    };
+    // Just in front of and just behind the near plane (0.01): the one in front covers
+    // the whole image through the clamped Jacobian.
+    let mut p = one(at(0.0101, 0.0), -4.0, 1.0);
+    p.means.push(at(0.0099, 0.0));
+    // Far to the side (|x/z| beyond the Jacobian's limit) but large enough to reach in.
+    p.means.push(at(2.0, 3.0));
+    // Far off screen: culled.
+    p.means.push(at(2.0, 40.0));
+    let n = p.means.len();
+    p.log_scales = LogScales::Isotropic(vec![-4.0, -4.0, 0.5, -2.0]);
+    p.rotations = vec![[1.0, 0.0, 0.0, 0.0]; n];
+    p.opacity_logits = vec![0.5; n];
+    p.sh = vec![[0.5, -0.2, 0.1]; n];
+    let out = render::forward(&p, &cam, [0.0; 3]).unwrap();
+    assert_eq!(out.stats().visible, 2, "the near one and the side one are visible");
+    agree(g, &p, &cam, [0.1, 0.2, 0.3]);
+    // Equal depths: both backends order ties by index, so the images match.
+    let n = 6;
+    let mut p = scene(n, false, 0, 9);
+    p.means = vec![[0.0, 0.0, 0.0]; n];
+    p.opacity_logits = vec![0.3; n];
+    agree(g, &p, &cam, [0.0; 3]);
 }
 
 #[test]
