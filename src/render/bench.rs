@@ -46,7 +46,8 @@ pub struct Row {
     pub backward_ms: f64,
     /// Peak resident memory of the process during the row, MiB.
     pub peak_mib: f64,
-    /// Projection of every Gaussian, ms per frame (CPU rows; 0 for wgpu).
+    /// Projection of every Gaussian, ms per frame (CPU rows; 0 for wgpu, whose stages run
+    /// in one submission).
     pub project_ms: f64,
     /// Depth sort and tile binning, ms per frame (CPU rows; 0 for wgpu).
     pub bin_ms: f64,
@@ -198,8 +199,8 @@ pub fn run_cpu(cfg: &Config, mut row: impl FnMut(Row)) -> Result<(), RenderError
     Ok(())
 }
 
-/// Times the wgpu backend (projection and binning on the CPU's threads, blend on the
-/// adapter) for every image and scene size, calling `row` as each finishes.
+/// Times the wgpu backend (the whole frame on the adapter; the times include uploads and
+/// read-backs) for every image and scene size, calling `row` as each finishes.
 pub fn run_wgpu(
     cfg: &Config,
     gpu: &super::gpu::Gpu,

@@ -3,7 +3,8 @@
 //!
 //! The CPU kernels are generic over [`Real`] (f32 for speed, f64 for gradient checks);
 //! for f32 the blend loops run as 8-pixel chunks that vectorise (AVX2 chosen at run
-//! time). [`gpu`] runs the same blend loops as WGSL compute shaders through wgpu.
+//! time). [`gpu`] runs the whole frame (projection, binning, per-tile depth sort, blend
+//! and both backward stages) as WGSL compute shaders through wgpu.
 //!
 //! Rules shared by every backend (so that they agree to float rounding):
 //! - camera space is D-NeRF/OpenGL (looks down -Z); pixel `(i, j)` has its centre at
