@@ -2,7 +2,8 @@
 // back to front, each invocation undoing its pixel's blend (as raster::backward_tile on
 // the CPU). `accumulate` (blend_reduce_subgroup.wgsl or blend_reduce_workgroup.wgsl,
 // prepended by gpu.rs) sums the 9 per-splat gradients over the tile's pixels and adds
-// them to the splat's totals with `add_f32`.
+// them to the splat's totals with `add_f32`; `loop_end` (same files) says how far back
+// the walk starts.
 // Layouts and alpha bounds come from splat.wgsl, bindings 0-3 from blend_common.wgsl
 // (both prepended by gpu.rs).
 
@@ -62,7 +63,7 @@ fn main(
         da = d.w;
         atomicMax(&max_last, last);
     }
-    let n = workgroupUniformLoad(&max_last);
+    let n = loop_end(last, workgroupUniformLoad(&max_last));
     for (var jj = n; jj > 0u; jj--) {
         let j = jj - 1u;
         let gi = entries[start + j];

@@ -22,3 +22,9 @@ fn accumulate(gi: u32, g_in: array<f32, 9>, li: u32) {
         }
     }
 }
+
+// Nothing in the walk needs the whole workgroup, so each subgroup starts at its own
+// pixels' last contributor instead of the tile's.
+fn loop_end(last: u32, tile_max: u32) -> u32 {
+    return subgroupMax(last);
+}

@@ -25,3 +25,8 @@ fn accumulate(gi: u32, g_in: array<f32, 9>, li: u32) {
     }
     workgroupBarrier();
 }
+
+// The walk has barriers, so every invocation starts at the tile's last contributor.
+fn loop_end(last: u32, tile_max: u32) -> u32 {
+    return tile_max;
+}

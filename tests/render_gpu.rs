@@ -114,10 +114,28 @@ fn small_scenes_agree() {
 }
 
 #[test]
+fn workgroup_reduction_agrees() {
+    // The backward's reduction for adapters without subgroups.
+    if gpu().is_none() {
+        return;
+    }
+    let plain = Gpu::open(false)
+        .expect("the adapter opened once already")
+        .expect("an adapter exists");
+    agree(&plain, &scene(30, true, 3, 3), &camera(33, 40), [1.0; 3]);
+    agree(&plain, &scene(300, false, 1, 13), &camera(40, 40), [0.0; 3]);
+}
+
+#[test]
 fn larger_scenes_agree() {
     let Some(g) = gpu() else { return };
     // Many tiles with lists of hundreds, SH degree 2, both covariance kinds.
-    agree(g, &scene(1500, false, 2, 11), &camera(70, 52), [0.3, 0.3, 0.3]);
+    agree(
+        g,
+        &scene(1500, false, 2, 11),
+        &camera(70, 52),
+        [0.3, 0.3, 0.3],
+    );
     agree(g, &scene(1500, true, 2, 12), &camera(52, 70), [0.0; 3]);
 }
 
@@ -145,7 +163,11 @@ fn near_plane_off_screen_and_ties_agree() {
     p.opacity_logits = vec![0.5; n];
     p.sh = vec![[0.5, -0.2, 0.1]; n];
     let out = render::forward(&p, &cam, [0.0; 3]).unwrap();
-    assert_eq!(out.stats().visible, 2, "the near one and the side one are visible");
+    assert_eq!(
+        out.stats().visible,
+        2,
+        "the near one and the side one are visible"
+    );
     agree(g, &p, &cam, [0.1, 0.2, 0.3]);
     // Equal depths: both backends order ties by index, so the images match.
     let n = 6;

@@ -135,6 +135,13 @@ impl Gpu {
     /// Opens the first adapter wgpu finds (Vulkan, e.g. Mesa lavapipe on a CPU-only
     /// machine); `Ok(None)` when there is none.
     pub fn new() -> Result<Option<Gpu>, RenderError> {
+        Self::open(true)
+    }
+
+    /// [`Gpu::new`]; with `subgroups` false the backward sums per-splat gradients in
+    /// workgroup memory even where the adapter has subgroups (the path of adapters
+    /// without them, so that tests and benchmarks can run it).
+    pub fn open(subgroups: bool) -> Result<Option<Gpu>, RenderError> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
         let Ok(adapter) =
             pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
@@ -147,7 +154,7 @@ impl Gpu {
         let info = adapter.get_info();
         let limits = adapter.limits();
         // Subgroup sums make the backward's per-splat reduction barrier-free.
-        let subgroups = adapter.features().contains(wgpu::Features::SUBGROUP);
+        let subgroups = subgroups && adapter.features().contains(wgpu::Features::SUBGROUP);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("riggs render"),
             required_features: if subgroups {
