@@ -14,9 +14,10 @@ const LOCAL: u32 = 1024u;
 var<workgroup> l_keys: array<u32, 1024>;
 var<workgroup> l_ids: array<u32, 1024>;
 
-// Invocations per tile: few, because a barrier costs in proportion to the workgroup's
-// size on CPU implementations (lavapipe), and each invocation has many compares anyway.
-const THREADS: u32 = 64u;
+// Invocations per tile: few, because the sort is barrier-bound on CPU implementations
+// (lavapipe: 400x400/50k sorted in ~220 ms with 64 or 32, ~150 ms with 8); 32 is one
+// warp on NVIDIA, so barriers stay cheap there too.
+const THREADS: u32 = 32u;
 
 // The compare of pair `q` of the step with distance `j` in the stage of size `k`.
 fn pair(q: u32, j: u32, k: u32) -> vec2<u32> {
@@ -40,7 +41,7 @@ fn next_j(k: u32, j: u32) -> u32 {
 // Invocation `li` takes the `pp` consecutive pairs from `li * pp`: a step with distance
 // j <= pp then stays inside the invocation's own 2 pp elements, so consecutive such
 // steps need no barrier between them.
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(32, 1, 1)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let t = wg.y * grid.groups_x + wg.x;
     if t >= grid.ntiles {
