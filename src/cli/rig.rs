@@ -41,6 +41,13 @@ pub struct Args {
     /// Relative RMSE increase that merging bones may cost (plus 0.02 % of the diagonal).
     #[arg(long, default_value_t = 0.05)]
     pub merge_rel: f64,
+    /// Solve the rest shape with the poses and weights (toward the bind pose) instead of
+    /// keeping the sampled rest frame.
+    #[arg(long)]
+    pub solve_rest: bool,
+    /// Candidate bones per element beyond --k that the weight solve may choose from.
+    #[arg(long, default_value_t = 3)]
+    pub extra_candidates: usize,
 }
 
 /// Runs `riggs rig`.
@@ -62,6 +69,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     o.fit.k = a.k;
     o.fit.iters = a.iters;
     o.fit.pose_elements = a.pose_elements;
+    o.fit.solve_rest = a.solve_rest;
+    anyhow::ensure!(
+        a.extra_candidates <= 16,
+        "--extra-candidates {} must be at most 16",
+        a.extra_candidates
+    );
+    o.fit.extra_candidates = a.extra_candidates;
     o.refine_rounds = a.refine_rounds;
     o.refine_iters = a.refine_iters;
     anyhow::ensure!(

@@ -168,6 +168,8 @@ pub struct FitOptions {
     pub extra_candidates: usize,
     /// Most elements the poses are fitted on (an even spread of them; 0: all).
     pub pose_elements: usize,
+    /// Solve the rest shape too (see [`fit_rest`]) instead of keeping the sampled frame.
+    pub solve_rest: bool,
 }
 
 impl Default for FitOptions {
@@ -182,6 +184,7 @@ impl Default for FitOptions {
             extra_candidates: 3,
             hard_init: true,
             pose_elements: 2000,
+            solve_rest: false,
         }
     }
 }
@@ -523,16 +526,20 @@ impl<'a> Problem<'a> {
                                 jtj[(ot + cc) * np + oa + r] += m;
                             }
                         }
+                        // Only the block row of the smaller bone index is accumulated; the
+                        // lower triangle is mirrored once at the end.
                         for &(bb, yb) in &ys[x..] {
-                            let ob = 3 * bb;
                             let d = ya.dot(yb);
+                            let (lo, hi, u, w2) = if a <= bb {
+                                (3 * a, 3 * bb, ya, yb)
+                            } else {
+                                (3 * bb, 3 * a, yb, ya)
+                            };
+                            // Block (lo, hi) = (u . w) I - w u^T.
                             for r in 0..3 {
+                                let row = &mut jtj[(lo + r) * np + hi..(lo + r) * np + hi + 3];
                                 for cc in 0..3 {
-                                    let m = if r == cc { d } else { 0.0 } - yb[r] * ya[cc];
-                                    jtj[(oa + r) * np + ob + cc] += m;
-                                    if bb != a {
-                                        jtj[(ob + cc) * np + oa + r] += m;
-                                    }
+                                    row[cc] += if r == cc { d } else { 0.0 } - w2[r] * u[cc];
                                 }
                             }
                         }
@@ -545,6 +552,15 @@ impl<'a> Problem<'a> {
                 b2.iter_mut().zip(d).for_each(|(x, y)| *x += y);
                 (a, b2)
             });
+        let mut jtj = jtj;
+        // Bone blocks filled their upper triangle only (and the translation blocks both).
+        for r in 0..3 * nb {
+            for c in 0..r {
+                if r / 3 != c / 3 {
+                    jtj[r * np + c] = jtj[c * np + r];
+                }
+            }
+        }
         (jtj, jte)
     }
 
@@ -633,8 +649,9 @@ pub fn skew(y: DVec3) -> DMat3 {
     )
 }
 
-/// Rotation priors per frame: the normalised mean of the neighbouring frames' rotations
-/// (hemisphere-aligned), or the frame's own rotation at the ends of a one-frame clip.
+/// Rotation priors per frame: the normalised mean of the two neighbouring frames'
+/// rotations (hemisphere-aligned), or the frame's own rotation at the ends of the clip (a
+/// one-sided mean would pull the end keys back toward their neighbours).
 fn smoothing_priors(poses: &[Pose]) -> Vec<Vec<DQuat>> {
     let t = poses.len();
     (0..t)
@@ -643,6 +660,9 @@ fn smoothing_priors(poses: &[Pose]) -> Vec<Vec<DQuat>> {
             (0..j)
                 .map(|b| {
                     let own = poses[f].local[b];
+                    if f == 0 || f + 1 >= t {
+                        return own;
+                    }
                     let mut acc = glam::DVec4::ZERO;
                     for g in [f.wrapping_sub(1), f + 1] {
                         if g < t {
@@ -777,6 +797,55 @@ pub fn fit_weights(
     out
 }
 
+/// Rest positions that the skinned motion reproduces best, per element, given weights and
+/// poses: `argmin_x sum_t |A_t x + c_t - y_t|^2 + lam |x - x0|^2` with `A_t = sum_j w_j R_j(t)`
+/// and `c_t = sum_j w_j t_j(t)`. Blending is not linear in the rest frame, so a rest shape
+/// taken from one posed frame cannot be reproduced exactly by LBS from there (CesiumMan:
+/// 0.19 % of the diagonal even with the true skeleton and weights); solving the rest shape
+/// recovers the bind pose. The ridge toward `x0` (the sampled frame) keeps elements whose
+/// blends are near-singular in place.
+pub fn fit_rest(
+    b: &Bones,
+    x0: &[DVec3],
+    w: &Weights,
+    targets: &[&[[f32; 3]]],
+    poses: &[Pose],
+) -> Vec<DVec3> {
+    let gs: Vec<Vec<Rigid>> = poses.iter().map(|p| globals(b, p)).collect();
+    let mats: Vec<Vec<DMat3>> = gs
+        .iter()
+        .map(|g| g.iter().map(|x| DMat3::from_quat(x.r)).collect())
+        .collect();
+    let lam = 1e-3 * targets.len().max(1) as f64;
+    (0..x0.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut m = DMat3::from_diagonal(DVec3::splat(lam));
+            let mut r = x0[i] * lam;
+            for ((tgt, g), rm) in targets.iter().zip(&gs).zip(&mats) {
+                let mut a = DMat3::ZERO;
+                let mut c = DVec3::ZERO;
+                for s in 0..w.k {
+                    let wv = w.w[i * w.k + s];
+                    if wv > 0.0 {
+                        let j = w.bone[i * w.k + s] as usize;
+                        a += rm[j] * wv;
+                        c += g[j].t * wv;
+                    }
+                }
+                m += a.transpose() * a;
+                r += a.transpose() * (v(tgt[i]) - c);
+            }
+            let x = m.inverse() * r;
+            if x.is_finite() {
+                x
+            } else {
+                x0[i]
+            }
+        })
+        .collect()
+}
+
 /// The same weights with `k` slots per element.
 fn widen(w: &Weights, k: usize) -> Weights {
     let mut out = Weights {
@@ -793,50 +862,68 @@ fn widen(w: &Weights, k: usize) -> Weights {
     out
 }
 
-/// The full alternating fit from RBF weights and rest poses.
-pub fn fit(
-    b: &Bones,
-    rest: &[DVec3],
-    targets: &[&[[f32; 3]]],
-    o: &FitOptions,
-    diag: f64,
-) -> (Weights, Vec<Pose>) {
-    let cand = candidates(b, rest, o.k + o.extra_candidates);
+/// The state of an alternating fit: weights, per-frame poses and the rest shape they skin.
+#[derive(Clone, Debug)]
+pub struct Fit {
+    /// Skinning weights.
+    pub w: Weights,
+    /// One pose per target frame.
+    pub poses: Vec<Pose>,
+    /// Rest positions of the elements (the sampled rest frame, or solved).
+    pub rest: Vec<DVec3>,
+}
+
+impl Fit {
+    /// RMSE of this fit against the targets.
+    pub fn rmse(&self, b: &Bones, targets: &[&[[f32; 3]]]) -> f64 {
+        rmse(b, &self.rest, &self.w, targets, &self.poses)
+    }
+}
+
+/// The full alternating fit from RBF weights, rest poses and the sampled rest shape `x0`.
+pub fn fit(b: &Bones, x0: &[DVec3], targets: &[&[[f32; 3]]], o: &FitOptions, diag: f64) -> Fit {
+    let cand = candidates(b, x0, o.k + o.extra_candidates);
     // Start from hard assignments (the largest RBF): the first pose fit is then a set of
     // clean rigid problems; the weight solves soften the boundaries afterwards.
     let mut w = rbf_weights(&cand, if o.hard_init { 1 } else { o.k });
     if w.k != o.k {
         w = widen(&w, o.k);
     }
-    let poses = vec![Pose::identity(b.len()); targets.len()];
-    fit_warm(b, rest, targets, o, diag, w, poses, o.iters)
+    let start = Fit {
+        w,
+        poses: vec![Pose::identity(b.len()); targets.len()],
+        rest: x0.to_vec(),
+    };
+    fit_warm(b, x0, targets, o, diag, start, o.iters)
 }
 
-/// Continues an alternating fit from `w` and `poses` (for example after the skeleton's
-/// pivots moved or bones merged): `iters` rounds of poses then weights, then final poses.
-#[allow(clippy::too_many_arguments)]
+/// Continues an alternating fit (for example after the skeleton's pivots moved or bones
+/// merged): `iters` rounds of poses, weights and (when enabled) the rest shape, then final
+/// poses. `x0` is the sampled rest frame the rest shape is anchored to.
 pub fn fit_warm(
     b: &Bones,
-    rest: &[DVec3],
+    x0: &[DVec3],
     targets: &[&[[f32; 3]]],
     o: &FitOptions,
     diag: f64,
-    mut w: Weights,
-    mut poses: Vec<Pose>,
+    mut st: Fit,
     iters: usize,
-) -> (Weights, Vec<Pose>) {
-    let cand = candidates(b, rest, o.k + o.extra_candidates);
-    if w.k != o.k {
-        w = widen(&w, o.k);
+) -> Fit {
+    let cand = candidates(b, x0, o.k + o.extra_candidates);
+    if st.w.k != o.k {
+        st.w = widen(&st.w, o.k);
     }
     for _ in 0..iters.max(1) {
-        let pb = Problem::new(b, rest, &w);
-        poses = fit_poses(&pb, targets, &poses, o);
-        w = fit_weights(b, rest, &cand, targets, &poses, o, diag);
+        let pb = Problem::new(b, &st.rest, &st.w);
+        st.poses = fit_poses(&pb, targets, &st.poses, o);
+        st.w = fit_weights(b, &st.rest, &cand, targets, &st.poses, o, diag);
+        if o.solve_rest {
+            st.rest = fit_rest(b, x0, &st.w, targets, &st.poses);
+        }
     }
-    let pb = Problem::new(b, rest, &w);
-    poses = fit_poses(&pb, targets, &poses, o);
-    (w, poses)
+    let pb = Problem::new(b, &st.rest, &st.w);
+    st.poses = fit_poses(&pb, targets, &st.poses, o);
+    st
 }
 
 /// Root-mean-square distance between skinned elements and targets over the frames.

@@ -226,27 +226,26 @@ pub fn rig_motion(
     // the weights of all elements are solved once at the end against those poses.
     let sub = Subset::new(&rest, seq, &train, o.fit.pose_elements);
     let targets = sub.targets();
-    let (mut w, mut poses) = fit::fit(&bones, &sub.rest, &targets, &o.fit, scale);
-    let mut err = fit::rmse(&bones, &sub.rest, &w, &targets, &poses);
+    let mut st = fit::fit(&bones, &sub.rest, &targets, &o.fit, scale);
+    let mut err = st.rmse(&bones, &targets);
     if o.refine_joints && bones.len() > 1 {
         // Pivots from the motion, iterated; each round is kept only when it lowers the error.
         for _ in 0..o.refine_rounds {
-            let refined = fit::refine_joints(&bones, &sub.rest, &w, &targets);
-            let (w2, p2) = fit::fit_warm(
+            let refined = fit::refine_joints(&bones, &st.rest, &st.w, &targets);
+            let s2 = fit::fit_warm(
                 &refined,
                 &sub.rest,
                 &targets,
                 &o.fit,
                 scale,
-                w.clone(),
-                poses.clone(),
+                st.clone(),
                 o.refine_iters,
             );
-            let e2 = fit::rmse(&refined, &sub.rest, &w2, &targets, &p2);
+            let e2 = s2.rmse(&refined, &targets);
             if e2 >= err {
                 break;
             }
-            (bones, w, poses, err) = (refined, w2, p2, e2);
+            (bones, st, err) = (refined, s2, e2);
         }
     }
     step("fit", &mut lap);
@@ -262,53 +261,66 @@ pub fn rig_motion(
                 .into_par_iter()
                 .filter_map(|j| merge::merge_at(&bones, j))
                 .map(|(nb, map, gone)| {
-                    let p2 = remap_poses(&bones, &nb, &map, gone, &poses);
-                    let w2 = merge::remap_weights(&w, &map);
-                    let e = fit::rmse(&nb, &sub.rest, &w2, &targets, &p2);
-                    (e, nb, w2, p2)
+                    let s2 = fit::Fit {
+                        poses: remap_poses(&bones, &nb, &map, gone, &st.poses),
+                        w: merge::remap_weights(&st.w, &map),
+                        rest: st.rest.clone(),
+                    };
+                    (s2.rmse(&nb, &targets), nb, s2)
                 })
                 .min_by(|a, b| a.0.total_cmp(&b.0));
-            let Some((e, nb, w2, p2)) = best else { break };
+            let Some((e, nb, s2)) = best else { break };
             if e <= limit {
-                (bones, w, poses) = (nb, w2, p2);
+                (bones, st) = (nb, s2);
                 merged = true;
                 continue;
             }
             // Carried-over poses overstate the cost of a merge; a short refit decides.
-            let (w3, p3) = fit::fit_warm(&nb, &sub.rest, &targets, &o.fit, scale, w2, p2, 1);
-            if fit::rmse(&nb, &sub.rest, &w3, &targets, &p3) > limit {
+            let s3 = fit::fit_warm(&nb, &sub.rest, &targets, &o.fit, scale, s2, 1);
+            if s3.rmse(&nb, &targets) > limit {
                 break;
             }
-            (bones, w, poses) = (nb, w3, p3);
+            (bones, st) = (nb, s3);
             merged = true;
         }
         if !merged {
             break;
         }
-        (w, poses) = fit::fit_warm(
+        st = fit::fit_warm(
             &bones,
             &sub.rest,
             &targets,
             &o.fit,
             scale,
-            w,
-            poses,
+            st,
             o.refine_iters,
         );
     }
-    // Weights of every element against the fitted poses (the subset's rows are unchanged:
-    // each row depends only on its element, the bones and the poses).
-    if sub.idx.len() < rest.len() {
+    let poses = st.poses;
+    // Weights (and rest positions) of every element against the fitted poses (the subset's
+    // rows are unchanged: each row depends only on its element, the bones and the poses).
+    let (w, rest) = if sub.idx.len() < rest.len() {
         let all_targets: Vec<&[[f32; 3]]> = train.iter().map(|&f| seq.frame(f)).collect();
         let cand = fit::candidates(&bones, &rest, o.fit.k + o.fit.extra_candidates);
-        w = fit::fit_weights(&bones, &rest, &cand, &all_targets, &poses, &o.fit, scale);
-    }
+        let mut cur = rest.clone();
+        let mut w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
+        if o.fit.solve_rest {
+            for _ in 0..o.refine_iters.max(1) {
+                cur = fit::fit_rest(&bones, &rest, &w, &all_targets, &poses);
+                w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
+            }
+        }
+        (w, cur)
+    } else {
+        (st.w, st.rest)
+    };
     step("merge+refit", &mut lap);
 
     // Held-out frames: poses interpolated between the fitted neighbours, then fitted
     // directly (same weights) for the rig itself.
     let w_sub = sub.weights(&w);
-    let pb = fit::Problem::new(&bones, &sub.rest, &w_sub);
+    let rest_sub: Vec<DVec3> = sub.idx.iter().map(|&i| rest[i]).collect();
+    let pb = fit::Problem::new(&bones, &rest_sub, &w_sub);
     let mut all: Vec<Option<Pose>> = vec![None; t_all];
     for (p, &f) in poses.iter().zip(&train) {
         all[f] = Some(p.clone());
@@ -365,6 +377,7 @@ pub fn rig_motion(
     step("heldout+eval", &mut lap);
 
     let j = bones.len();
+    let rest_points: Vec<[f32; 3]> = rest.iter().map(|p| p.as_vec3().to_array()).collect();
     let rig = Rig {
         skeleton: Skeleton {
             names: (0..j).map(|i| format!("joint_{i}")).collect(),
@@ -385,9 +398,12 @@ pub fn rig_motion(
                 .collect(),
             root_translation: full.iter().map(|p| p.tau.as_vec3().to_array()).collect(),
         },
-        rest_points: seq.frame(rest_frame).to_vec(),
+        rest_points: rest_points.clone(),
         faces: seq.faces.clone(),
-        gaussians,
+        gaussians: gaussians.map(|g| Gaussians {
+            positions: rest_points,
+            ..g
+        }),
         rest_frame,
     };
     let metrics = Metrics {

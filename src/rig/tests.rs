@@ -74,8 +74,8 @@ fn two_bone_tube_is_fitted_to_float_precision() {
     let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
     let poses = bending_poses(b.len(), 20, 0.8);
     let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
-    let (w, p) = fit::fit(&b, &pts, &frames_of(&seq), &FitOptions::default(), 2.0);
-    let e = fit::rmse(&b, &pts, &w, &frames_of(&seq), &p);
+    let f = fit::fit(&b, &pts, &frames_of(&seq), &FitOptions::default(), 2.0);
+    let e = f.rmse(&b, &frames_of(&seq));
     eprintln!("two-bone rmse {e}");
     assert!(e < 1e-4, "rmse {e}");
 }
@@ -202,7 +202,7 @@ fn sixty_joint_chain_error_does_not_grow_along_the_chain() {
     let (b, pts, bone) = tube(60, 0.1, 0.02, 2, 6);
     let poses = bending_poses(b.len(), 6, 0.15);
     let seq = skin_rigid(&b, &pts, &bone, &poses, 0.1);
-    let (w, p) = fit::fit(
+    let f = fit::fit(
         &b,
         &pts,
         &frames_of(&seq),
@@ -212,7 +212,7 @@ fn sixty_joint_chain_error_does_not_grow_along_the_chain() {
         },
         6.0,
     );
-    let e = fit::element_errors(&b, &pts, &w, &frames_of(&seq), &p);
+    let e = fit::element_errors(&b, &f.rest, &f.w, &frames_of(&seq), &f.poses);
     let per_seg = pts.len() / 60;
     let first: f64 = e[..10 * per_seg].iter().sum::<f64>() / (10 * per_seg) as f64;
     let last: f64 = e[50 * per_seg..].iter().sum::<f64>() / (10 * per_seg) as f64;
@@ -355,4 +355,58 @@ fn parts_without_relative_motion_are_merged_not_split() {
     );
     assert!(r.metrics.joints >= 2, "the bend needs a joint");
     assert!(r.metrics.rmse_pct < 1.0, "rmse {}", r.metrics.rmse_pct);
+}
+
+#[test]
+fn rest_solve_recovers_the_bind_pose_under_blended_weights() {
+    // Two bones blended 50/50 over the middle ring: LBS from the bind pose. Skinning from a
+    // posed frame instead cannot reproduce the other frames; the rest solve finds the bind.
+    let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
+    let poses = bending_poses(b.len(), 12, 0.8);
+    let mut w = fit::Weights {
+        k: 2,
+        bone: Vec::new(),
+        w: Vec::new(),
+    };
+    for (x, &j) in pts.iter().zip(&bone) {
+        let t = ((x.x - 0.7) / 0.6).clamp(0.0, 1.0); // blend zone around the joint at x = 1
+        let (a, c) = if j == 1 {
+            (1.0 - 0.5 * t, 0.5 * t)
+        } else {
+            (0.5 * (1.0 - t), 0.5 + 0.5 * t)
+        };
+        w.bone.extend([1, 2]);
+        w.w.extend([a, c]);
+    }
+    let frames: Vec<Vec<[f32; 3]>> = poses
+        .iter()
+        .map(|p| {
+            let g = globals(&b, p);
+            (0..pts.len())
+                .map(|i| w.skin(i, pts[i], &g).as_vec3().to_array())
+                .collect()
+        })
+        .collect();
+    let targets: Vec<&[[f32; 3]]> = frames.iter().map(|f| f.as_slice()).collect();
+    let x0: Vec<DVec3> = frames[3].iter().map(|p| crate::rig::math::v(*p)).collect();
+    let before = pts
+        .iter()
+        .zip(&x0)
+        .map(|(a, b)| (*a - *b).length())
+        .fold(0.0, f64::max);
+    let solved = fit::fit_rest(&b, &x0, &w, &targets, &poses);
+    let after = pts
+        .iter()
+        .zip(&solved)
+        .map(|(a, b)| (*a - *b).length())
+        .fold(0.0, f64::max);
+    assert!(
+        before > 0.05,
+        "the sampled frame is not the bind pose: {before}"
+    );
+    assert!(
+        after < 1e-3 * before,
+        "rest error {after} (sampled frame {before})"
+    );
+    assert!(fit::rmse(&b, &solved, &w, &targets, &poses) < 1e-3 * before);
 }
