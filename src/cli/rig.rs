@@ -45,6 +45,10 @@ pub struct Args {
     /// keeping the sampled rest frame.
     #[arg(long)]
     pub solve_rest: bool,
+    /// Part labels for the symmetry step: "none", or "motion" (clusters of phase-free
+    /// motion features; it raises the joint count on most of the zoo, so it is opt-in).
+    #[arg(long, default_value = "none", value_parser = ["none", "motion"])]
+    pub labels: String,
     /// Candidate bones per element beyond --k that the weight solve may choose from.
     #[arg(long, default_value_t = 3)]
     pub extra_candidates: usize,
@@ -70,6 +74,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     o.fit.iters = a.iters;
     o.fit.pose_elements = a.pose_elements;
     o.fit.solve_rest = a.solve_rest;
+    o.motion_labels = a.labels == "motion";
     anyhow::ensure!(
         a.extra_candidates <= 16,
         "--extra-candidates {} must be at most 16",

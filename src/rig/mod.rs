@@ -8,6 +8,7 @@
 
 pub mod candidates;
 pub mod fit;
+pub mod labels;
 pub mod math;
 pub mod merge;
 pub mod metrics;
@@ -56,6 +57,8 @@ pub struct RigOptions {
     pub refine_iters: usize,
     /// Leave every n-th frame out of the fit to measure interpolation error (0: none).
     pub holdout_every: usize,
+    /// Derive part labels from motion clusters when none are given (symmetry enhancement).
+    pub motion_labels: bool,
 }
 
 impl Default for RigOptions {
@@ -71,6 +74,7 @@ impl Default for RigOptions {
             refine_rounds: 3,
             refine_iters: 2,
             holdout_every: 5,
+            motion_labels: false,
         }
     }
 }
@@ -206,7 +210,15 @@ pub fn rig_motion(
         .map(|i| tracks.at(i, tpl_train).as_vec3().to_array())
         .collect();
     step("candidates", &mut lap);
-    let sk = skeleton::build(&tracks, tpl_train, labels, &o.skeleton);
+    // Without part labels, labels from motion clusters drive the symmetry step.
+    let derived = (labels.is_none() && o.motion_labels)
+        .then(|| labels::motion_labels(&tracks, labels::MOTION_CLUSTERS));
+    let sk = skeleton::build(
+        &tracks,
+        tpl_train,
+        labels.or(derived.as_deref()),
+        &o.skeleton,
+    );
     let mut bones = Bones {
         parents: sk.parents.clone(),
         joints: (0..sk.joints.len())
