@@ -894,7 +894,7 @@ pub fn fit(b: &Bones, x0: &[DVec3], targets: &[&[[f32; 3]]], o: &FitOptions, dia
         poses: vec![Pose::identity(b.len()); targets.len()],
         rest: x0.to_vec(),
     };
-    fit_warm(b, x0, targets, o, diag, start, o.iters)
+    alternate(b, x0, targets, o, diag, start, o.iters, &cand)
 }
 
 /// Continues an alternating fit (for example after the skeleton's pivots moved or bones
@@ -906,17 +906,32 @@ pub fn fit_warm(
     targets: &[&[[f32; 3]]],
     o: &FitOptions,
     diag: f64,
-    mut st: Fit,
+    st: Fit,
     iters: usize,
 ) -> Fit {
     let cand = candidates(b, x0, o.k + o.extra_candidates);
+    alternate(b, x0, targets, o, diag, st, iters, &cand)
+}
+
+/// The alternation of [`fit_warm`] over precomputed candidate bones.
+#[allow(clippy::too_many_arguments)]
+fn alternate(
+    b: &Bones,
+    x0: &[DVec3],
+    targets: &[&[[f32; 3]]],
+    o: &FitOptions,
+    diag: f64,
+    mut st: Fit,
+    iters: usize,
+    cand: &Candidates,
+) -> Fit {
     if st.w.k != o.k {
         st.w = widen(&st.w, o.k);
     }
     for _ in 0..iters.max(1) {
         let pb = Problem::new(b, &st.rest, &st.w);
         st.poses = fit_poses(&pb, targets, &st.poses, o);
-        st.w = fit_weights(b, &st.rest, &cand, targets, &st.poses, o, diag);
+        st.w = fit_weights(b, &st.rest, cand, targets, &st.poses, o, diag);
         if o.solve_rest {
             st.rest = fit_rest(b, x0, &st.w, targets, &st.poses);
         }
