@@ -74,6 +74,9 @@ fn run_writes_asset_and_metrics() {
         assert!(v.get(k).is_some(), "metrics lack {k}: {v}");
     }
     assert!(v["psnr_nodes"].as_f64().unwrap() > 10.0, "{v}");
+    // Stage 2 ran (the quick preset's iterations) and reports what it changed.
+    assert_eq!(v["finetune"]["iterations"], 800, "{v}");
+    assert!(v["psnr_skinned_before_finetune"].as_f64().is_some(), "{v}");
     assert!(v["joints"].as_u64().unwrap() >= 1);
     assert!(
         v["cd_j2j_pct"].as_f64().is_some(),
@@ -102,6 +105,10 @@ fn run_writes_asset_and_metrics() {
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    // The exported rig carries the fine-tuned Gaussians at its rest points.
+    let rig = riggs::rig::Rig::load(&out.join("rig")).expect("rig loads");
+    let g = rig.gaussians.as_ref().expect("the rig has Gaussians");
+    assert_eq!(g.positions, rig.rest_points);
     // Resuming a finished run trains nothing more and reports the same iteration count.
     let o = riggs(&[
         "reconstruct",
@@ -178,11 +185,14 @@ fn run_duration_sets_the_clip_length() {
     let joints = serde_json::json!({"joint_names": ["a", "b"], "parents": [-1, 0], "duration_s": 2.5,
         "splits": {"train": {"times": times, "joint_heads": heads}}});
     std::fs::write(data.join("gt/joints.json"), joints.to_string()).unwrap();
-    let o = run(&[]);
+    let o = run(&["--finetune", "0"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&o.stdout).lines().last().unwrap()).unwrap();
     assert_eq!(v["duration_source"], "gt/joints.json");
+    // Without stage 2 the skinned result is the rig's as fitted.
+    assert_eq!(v["finetune"]["iterations"], 0);
+    assert_eq!(v["psnr_skinned"], v["psnr_skinned_before_finetune"]);
     assert!((clip_seconds(&out.join("asset.glb")) - 2.5).abs() < 1e-3);
     assert!(v["cd_j2j_pct"].as_f64().is_some_and(|d| d > 0.0), "{v}");
     assert!(v["rig"]["cd_b2b_pct"].as_f64().is_some(), "{v}");

@@ -2,14 +2,15 @@ use super::reconstruct::{self, finite};
 use anyhow::Context;
 use clap::Parser;
 use riggs::recon::data::View;
-use riggs::recon::model::Model;
-use riggs::render::{self, loss, Params};
-use riggs::rig::{compare_ground_truth, fit, plot, rig_bones, rig_motion, Rig, RigOptions};
+use riggs::recon::finetune::{finetune, FinetuneConfig, SkinnedModel};
+use riggs::recon::photo;
+use riggs::render::{self, loss};
+use riggs::rig::{compare_ground_truth, plot, rig_motion, RigOptions};
 
 /// Arguments of `riggs run`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> export. Writes OUT/recon (checkpoint, renders, recon.json, training.png),\nOUT/skinned_*.png (rig-driven test renders beside the truth),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda, OUT/asset.png (the exported asset at two\nframes) and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
+    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> fine-tune the rigged Gaussians by rendering (stage 2) -> export. Writes OUT/recon (checkpoint, renders, recon.json, training.png),\nOUT/skinned_*.png (rig-driven test renders beside the truth),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda, OUT/asset.png (the exported asset at two\nframes) and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds;\npsnr_skinned_before_finetune and finetune say what stage 2 changed).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
 )]
 pub struct Args {
     /// What to reconstruct and how (as `riggs reconstruct`; its files go to OUT/recon).
@@ -18,46 +19,30 @@ pub struct Args {
     /// Print the metrics as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Iterations of rig-driven fine-tuning (RigGS stage 2; 0: none). Default: 1500, --quick 800.
+    #[arg(long)]
+    pub finetune: Option<usize>,
+    /// Also learn a per-frame rigid correction of the root while fine-tuning (off by
+    /// default: on jumpingjack it lowered the test PSNR gain from fine-tuning).
+    #[arg(long)]
+    pub root_correction: bool,
 }
 
-/// The Gaussians posed by the rig at time `t` in seconds (poses interpolated between frames).
-fn skinned(rig: &Rig, model: &Model, t: f32) -> Params<f32> {
-    let (bones, rest, w, poses) = rig_bones(rig);
-    let times = &rig.animation.times;
-    let t = t.clamp(times[0], times[times.len() - 1]);
-    let hi = times.partition_point(|&x| x < t).min(times.len() - 1);
-    let lo = hi.saturating_sub(1);
-    let pose = fit::interpolate(
-        &poses[lo],
-        &poses[hi],
-        times[lo] as f64,
-        times[hi] as f64,
-        t as f64,
-    );
-    let g = fit::globals(&bones, &pose);
-    let means = (0..rest.len())
-        .map(|i| w.skin(i, rest[i], &g).as_vec3().to_array())
-        .collect();
-    Params {
-        means,
-        ..model.gaussians.clone()
-    }
-}
-
+/// Mean test PSNR and SSIM of the rig-driven Gaussians; with `dir`, the first three
+/// renders beside the truth go there.
 fn evaluate_skinned(
-    rig: &Rig,
-    model: &Model,
+    model: &SkinnedModel,
     views: &[View],
     bg: [f32; 3],
     duration: f64,
-    dir: &std::path::Path,
+    dir: Option<&std::path::Path>,
 ) -> anyhow::Result<(f64, f64)> {
     let (mut p, mut s) = (0.0, 0.0);
     for (i, v) in views.iter().enumerate() {
         let t = (v.time as f64 * duration) as f32;
-        let out = render::forward(&skinned(rig, model, t), &v.camera, bg)?;
+        let out = render::forward(&model.posed(t), &v.camera, bg)?;
         let (w, h) = (v.camera.width, v.camera.height);
-        if i < 3 {
+        if let Some(dir) = dir.filter(|_| i < 3) {
             // Skinned render beside the truth, as recon/test_*.png has the node-driven one.
             let wu = w as usize;
             let mut both = Vec::with_capacity(2 * out.rgb.len());
@@ -68,7 +53,7 @@ fn evaluate_skinned(
             render::png::save_png(&dir.join(format!("skinned_{i}.png")), 2 * w, h, &both, None)?;
         }
         p += loss::psnr(&out.rgb, &v.rgb, w, h)?.min(99.0);
-        s += loss::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
+        s += photo::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
     }
     let n = views.len().max(1) as f64;
     Ok((p / n, s / n))
@@ -116,6 +101,29 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         // Splats at the rig's rest pose, not the canonical space of the reconstruction.
         g.positions = rig.rest_points.clone();
     }
+    // Stage 2: the rigged Gaussians fine-tuned by rendering the training views.
+    let bg = rec.trainer.config.background;
+    let mut skinned = SkinnedModel::from_rig(&rig)
+        .with_context(|| format!("{}: fine-tuning", a.common.dataset.display()))?;
+    let (ps0, ss0) = if rec.test.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        evaluate_skinned(&skinned, &rec.test, bg, duration.seconds, None)?
+    };
+    let mut ft_cfg = if a.common.quick {
+        FinetuneConfig::quick()
+    } else {
+        FinetuneConfig::default()
+    };
+    if let Some(n) = a.finetune {
+        ft_cfg.iterations = n;
+    }
+    ft_cfg.root |= a.root_correction;
+    ft_cfg.background = bg;
+    ft_cfg.mask_weight = rec.trainer.config.mask_weight;
+    let ft = finetune(&mut skinned, &rec.train, duration.seconds, &ft_cfg)
+        .with_context(|| format!("{}: fine-tuning", a.common.dataset.display()))?;
+    skinned.write_into(&mut rig);
     let mut metrics = res.metrics;
     let gt_dir = a.common.dataset.join("gt");
     let mut gt_note = None;
@@ -199,11 +207,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         &preview,
     ])?;
     super::run(export.command)?;
-    let bg = rec.trainer.config.background;
     let (ps, ss) = if rec.test.is_empty() {
         (f64::NAN, f64::NAN)
     } else {
-        evaluate_skinned(&rig, model, &rec.test, bg, duration.seconds, &a.common.out)?
+        evaluate_skinned(
+            &skinned,
+            &rec.test,
+            bg,
+            duration.seconds,
+            Some(&a.common.out),
+        )?
     };
     let json = serde_json::json!({
         "psnr_nodes": finite(rec.psnr),
@@ -217,6 +230,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "gaussians": model.gaussians.len(),
         "duration_seconds": duration.seconds,
         "duration_source": duration.source,
+        "psnr_skinned_before_finetune": finite(ps0),
+        "ssim_skinned_before_finetune": finite(ss0),
+        "finetune": ft,
         "rig": metrics,
         "note": gt_note,
     });

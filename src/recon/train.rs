@@ -9,6 +9,7 @@ use super::hull::{visual_hull, HullConfig, HullError};
 use super::mlp::Mlp;
 use super::model::{mlp_config, Model, MotionGrads};
 use super::nodes::{self, Binding, Nodes};
+use super::photo;
 use super::project::Projector;
 use super::rng::Rng;
 use super::silhouette::AdaptiveWeight;
@@ -450,37 +451,17 @@ impl Trainer {
             &view.rgb
         };
         let out = render::forward(&params, cam, bg)?;
-        let (l1, d_l1) = loss::l1(&out.rgb, target, w, h)?;
-        let (ss, d_ss) = loss::ssim(&out.rgb, target, w, h)?;
-        let psnr = loss::psnr(&out.rgb, target, w, h)?;
-        let npix = (w * h) as f32;
-        let mut mask_l = 0.0f64;
-        let d_alpha: Vec<f32> = out
-            .alpha
-            .iter()
-            .zip(&view.alpha)
-            .map(|(a, b)| {
-                let d = a - b;
-                mask_l += d.abs() as f64;
-                let sign = if d > 0.0 {
-                    1.0
-                } else if d < 0.0 {
-                    -1.0
-                } else {
-                    0.0
-                };
-                cfg.mask_weight * sign / npix
-            })
-            .collect();
-        let d_rgb: Vec<[f32; 3]> = d_l1
-            .iter()
-            .zip(&d_ss)
-            .map(|(a, b)| std::array::from_fn(|c| 0.8 * a[c] - 0.2 * b[c]))
-            .collect();
-        let mut total = 0.8 * l1 as f64
-            + 0.2 * (1.0 - ss as f64)
-            + cfg.mask_weight as f64 * mask_l / npix as f64;
-        let grads = render::backward(&params, cam, &out, &d_rgb, &d_alpha)?;
+        let il = photo::image_loss(
+            &out.rgb,
+            &out.alpha,
+            target,
+            &view.alpha,
+            w,
+            h,
+            cfg.mask_weight,
+        )?;
+        let (psnr, mut total) = (il.psnr, il.loss);
+        let grads = render::backward(&params, cam, &out, &il.d_rgb, &il.d_alpha)?;
         let wg = nodes::warp_backward(
             &model.gaussians.means,
             &model.nodes,
@@ -721,7 +702,7 @@ pub fn evaluate(
         let out = render::forward(&params, &v.camera, background)?;
         let (w, h) = (v.camera.width, v.camera.height);
         p += loss::psnr(&out.rgb, &v.rgb, w, h)?.min(99.0);
-        s += loss::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
+        s += photo::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
     }
     Ok((p / views.len() as f64, s / views.len() as f64))
 }
