@@ -50,7 +50,7 @@ pub struct Args {
     #[arg(long, default_value = "none", value_parser = ["none", "motion"])]
     pub labels: String,
     /// Candidate bones per element beyond --k that the weight solve may choose from.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 8)]
     pub extra_candidates: usize,
 }
 

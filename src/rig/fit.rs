@@ -21,7 +21,8 @@
 //! frame to frame.
 
 use super::math::{
-    fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp, solve_dense, v, Rigid,
+    fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp, solve_dense,
+    sym_eigen3, v, Rigid,
 };
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
@@ -181,7 +182,7 @@ impl Default for FitOptions {
             gn_iters: 3,
             smooth: 1e-4,
             ridge: 1e-4,
-            extra_candidates: 3,
+            extra_candidates: 8,
             hard_init: true,
             pose_elements: 2000,
             solve_rest: false,
@@ -683,6 +684,79 @@ fn smoothing_priors(poses: &[Pose]) -> Vec<Vec<DQuat>> {
         .collect()
 }
 
+/// Support below which a bone's rotation is treated as left free by the data: this fraction
+/// of the mean weight per bone.
+const WEAK_SUPPORT: f64 = 0.02;
+
+/// Fixes the rotations that the data leaves (almost) free, frame by frame, without moving
+/// any joint: a bone with almost no weight of its own and children of its own may turn
+/// about its segment (about its pivot, if it has zero length) without moving its children's
+/// pivots, so per-frame fits leave that turn arbitrary, and the keys spin between frames
+/// while the world transforms stay put, which breaks interpolation. Such a bone takes the
+/// turn that brings it closest to the mean world rotation of its children; the children's
+/// world transforms are kept, so only the bone's own (weak) elements can move.
+pub fn canonical_gauge(b: &Bones, w: &Weights, poses: &mut [Pose]) {
+    let nb = b.len();
+    if nb < 2 || w.is_empty() {
+        return;
+    }
+    let mut support = vec![0.0; nb];
+    for (bj, wv) in w.bone.iter().zip(&w.w) {
+        support[*bj as usize] += wv.max(0.0);
+    }
+    let floor = WEAK_SUPPORT * w.len() as f64 / nb as f64;
+    let mut children = vec![Vec::new(); nb];
+    for (j, p) in b.parents.iter().enumerate() {
+        if let Some(p) = p {
+            children[*p].push(j);
+        }
+    }
+    let weak: Vec<usize> = (0..nb)
+        .rev()
+        .filter(|&j| support[j] < floor && !children[j].is_empty())
+        .collect();
+    if weak.is_empty() {
+        return;
+    }
+    let scale = b
+        .joints
+        .iter()
+        .map(|x| (*x - b.joints[0]).length())
+        .fold(0.0, f64::max)
+        .max(1e-300);
+    poses.par_iter_mut().for_each(|pose| {
+        let mut g = globals(b, pose);
+        // Children first: a weak bone then follows its already canonical children.
+        for &j in &weak {
+            let gj = g[j];
+            let mut acc = glam::DVec4::ZERO;
+            for &c in &children[j] {
+                let r = (g[c].r * gj.r.inverse()).normalize();
+                let r = if r.w < 0.0 { -r } else { r };
+                acc += glam::DVec4::new(r.x, r.y, r.z, r.w);
+            }
+            if acc.length_squared() < 1e-20 {
+                continue;
+            }
+            let a = acc.normalize();
+            let r = DQuat::from_xyzw(a.x, a.y, a.z, a.w);
+            let (p0, p1) = (gj.apply(b.pivot(j)), gj.apply(b.joints[j]));
+            let axis = p1 - p0;
+            let q = if axis.length() > 1e-9 * scale {
+                // Only the twist about the segment keeps the children's pivot in place:
+                // the angle maximising <Q, r> for Q = (cos h, sin h axis).
+                let ax = axis.normalize();
+                let h = ax.dot(DVec3::new(r.x, r.y, r.z)).atan2(r.w);
+                DQuat::from_axis_angle(ax, 2.0 * h)
+            } else {
+                r
+            };
+            g[j] = Rigid::about(q, p0).mul(&gj);
+        }
+        *pose = pose_from_globals(b, &g);
+    });
+}
+
 /// Keeps consecutive quaternions of each bone in the same hemisphere.
 pub fn hemisphere_continuity(poses: &mut [Pose]) {
     for f in 1..poses.len() {
@@ -1005,11 +1079,15 @@ pub fn interpolate(a: &Pose, b: &Pose, t0: f64, t1: f64, t: f64) -> Pose {
     }
 }
 
+/// Mean relative rotation (radians) below which two bones do not locate their joint.
+const MIN_JOINT_ANGLE: f64 = 0.035;
+
 /// Moves each pivot joint to the point that the bones meeting there agree on best over the
 /// motion (Le & Deng 2014 style): per frame, rigid fits F of each bone's dominant elements;
 /// joint p goes to argmin_x sum_t sum_(a, b) |F_a x - F_b x|^2 over the bones meeting at p
-/// (bone p and its children), with a small pull toward its current place so hinges (whose
-/// axis leaves a line of solutions) keep the point nearest the medial estimate.
+/// (bone p and its children), moving only along the directions the motion determines and
+/// at most half the shortest bone there, so hinges (whose axis leaves a line of solutions)
+/// and nearly rigid neighbours keep the medial estimate.
 pub fn refine_joints(b: &Bones, rest: &[DVec3], w: &Weights, targets: &[&[[f32; 3]]]) -> Bones {
     let nb = b.len();
     let own = own_elements(b, w);
@@ -1036,10 +1114,12 @@ pub fn refine_joints(b: &Bones, rest: &[DVec3], w: &Weights, targets: &[&[[f32; 
         meet.insert(0, p);
         let mut ata = DMat3::ZERO;
         let mut atb = DVec3::ZERO;
+        let mut pairs = 0usize;
         for fr in &flat {
             let valid: Vec<Rigid> = meet.iter().filter_map(|&j| fr[j]).collect();
             for x in 0..valid.len() {
                 for y in x + 1..valid.len() {
+                    pairs += 1;
                     let a = DMat3::from_quat(valid[x].r) - DMat3::from_quat(valid[y].r);
                     let d = valid[x].t - valid[y].t;
                     ata += a.transpose() * a;
@@ -1047,16 +1127,43 @@ pub fn refine_joints(b: &Bones, rest: &[DVec3], w: &Weights, targets: &[&[[f32; 
                 }
             }
         }
-        let tr = (ata.x_axis.x + ata.y_axis.y + ata.z_axis.z) / 3.0;
-        if !(tr > 1e-12) {
-            continue; // the bones meeting here never move relative to each other
-        }
-        let lam = 0.01 * tr;
-        let m = ata + DMat3::from_diagonal(DVec3::splat(lam));
-        if m.determinant().abs() < 1e-300 {
+        // Each pair-frame adds |R_a - R_b|_F^2 ~ 2 theta^2 to the trace: below a mean
+        // relative rotation of about 2 degrees the bones meeting here do not locate a joint.
+        let tr = ata.x_axis.x + ata.y_axis.y + ata.z_axis.z;
+        if !(tr > 2.0 * MIN_JOINT_ANGLE.powi(2) * pairs.max(1) as f64) {
             continue;
         }
-        let x = m.inverse() * (atb + b.joints[p] * lam);
+        // Step from the current joint along the directions the motion determines only (a
+        // hinge leaves its axis free, a nearly planar swing a third direction): a truncated
+        // pseudo-inverse, so ill-determined directions keep the medial estimate.
+        let (vals, vecs) = sym_eigen3(ata);
+        let r = atb - ata * b.joints[p];
+        let mut step = DVec3::ZERO;
+        for (l, e) in vals.iter().zip(vecs) {
+            if *l > 0.1 * vals[0] {
+                step += e * (e.dot(r) / l);
+            }
+        }
+        // A joint stays within half its shortest bone of where the skeleton put it: noisy
+        // fits of small parts must not fling it out of the body.
+        let reach = meet
+            .iter()
+            .flat_map(|&j| {
+                let (a, c) = b.segment(j);
+                let own = (c - a).length();
+                let below = (0..nb)
+                    .filter(move |&k| b.parents[k] == Some(j))
+                    .map(move |k| (b.joints[k] - b.joints[j]).length());
+                std::iter::once(own).chain(below)
+            })
+            .filter(|l| *l > 0.0)
+            .fold(f64::INFINITY, f64::min)
+            * 0.5;
+        let len = step.length();
+        if reach.is_finite() && len > reach {
+            step *= reach / len;
+        }
+        let x = b.joints[p] + step;
         if x.is_finite() {
             out.joints[p] = x;
         }

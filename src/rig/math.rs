@@ -46,25 +46,25 @@ pub fn v(p: [f32; 3]) -> DVec3 {
     DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
 }
 
-/// Eigen-decomposition of a symmetric 4x4 matrix by cyclic Jacobi rotations: returns the
-/// eigenvector of the largest eigenvalue (unit length).
-pub fn top_eigenvector4(m: [[f64; 4]; 4]) -> [f64; 4] {
+/// Eigen-decomposition of a symmetric N x N matrix by cyclic Jacobi rotations: the
+/// eigenvalues and the eigenvectors as columns (`vecs[k][i]` is entry k of vector i).
+fn jacobi<const N: usize>(m: [[f64; N]; N]) -> ([f64; N], [[f64; N]; N]) {
     let mut a = m;
-    let mut vecs = [[0.0f64; 4]; 4];
+    let mut vecs = [[0.0f64; N]; N];
     for (i, row) in vecs.iter_mut().enumerate() {
         row[i] = 1.0;
     }
     for _sweep in 0..30 {
-        let off: f64 = (0..4)
-            .flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j)))
+        let off: f64 = (0..N)
+            .flat_map(|i| (0..N).filter(move |&j| j != i).map(move |j| (i, j)))
             .map(|(i, j)| a[i][j] * a[i][j])
             .sum();
-        let scale: f64 = (0..4).map(|i| a[i][i] * a[i][i]).sum::<f64>() + off;
+        let scale: f64 = (0..N).map(|i| a[i][i] * a[i][i]).sum::<f64>() + off;
         if off <= 1e-30 * scale.max(1e-300) {
             break;
         }
-        for p in 0..3 {
-            for q in p + 1..4 {
+        for p in 0..N - 1 {
+            for q in p + 1..N {
                 if a[p][q].abs() < 1e-300 {
                     continue;
                 }
@@ -73,29 +73,36 @@ pub fn top_eigenvector4(m: [[f64; 4]; 4]) -> [f64; 4] {
                 let t = if theta == 0.0 { 1.0 } else { t };
                 let c = 1.0 / (t * t + 1.0).sqrt();
                 let s = t * c;
-                for k in 0..4 {
-                    let akp = a[k][p];
-                    let akq = a[k][q];
-                    a[k][p] = c * akp - s * akq;
-                    a[k][q] = s * akp + c * akq;
+                for row in a.iter_mut() {
+                    let (akp, akq) = (row[p], row[q]);
+                    row[p] = c * akp - s * akq;
+                    row[q] = s * akp + c * akq;
                 }
-                for k in 0..4 {
-                    let apk = a[p][k];
-                    let aqk = a[q][k];
+                for k in 0..N {
+                    let (apk, aqk) = (a[p][k], a[q][k]);
                     a[p][k] = c * apk - s * aqk;
                     a[q][k] = s * apk + c * aqk;
                 }
                 for row in vecs.iter_mut() {
-                    let vp = row[p];
-                    let vq = row[q];
+                    let (vp, vq) = (row[p], row[q]);
                     row[p] = c * vp - s * vq;
                     row[q] = s * vp + c * vq;
                 }
             }
         }
     }
+    let mut vals = [0.0; N];
+    for (i, x) in vals.iter_mut().enumerate() {
+        *x = a[i][i];
+    }
+    (vals, vecs)
+}
+
+/// Unit eigenvector of the largest eigenvalue of a symmetric 4x4 matrix (Jacobi).
+pub fn top_eigenvector4(m: [[f64; 4]; 4]) -> [f64; 4] {
+    let (vals, vecs) = jacobi(m);
     let best = (0..4)
-        .max_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))
+        .max_by(|&i, &j| vals[i].total_cmp(&vals[j]))
         .unwrap_or(0);
     let mut e = [vecs[0][best], vecs[1][best], vecs[2][best], vecs[3][best]];
     let n = e.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -106,6 +113,18 @@ pub fn top_eigenvector4(m: [[f64; 4]; 4]) -> [f64; 4] {
         *x /= n;
     }
     e
+}
+
+/// Eigenvalues and unit eigenvectors of a symmetric 3x3 matrix (Jacobi), largest first.
+pub fn sym_eigen3(m: DMat3) -> ([f64; 3], [DVec3; 3]) {
+    let rows = [0, 1, 2].map(|r| [0, 1, 2].map(|c| m.col(c)[r]));
+    let (vals, vecs) = jacobi(rows);
+    let mut order = [0, 1, 2];
+    order.sort_by(|&i, &j| vals[j].total_cmp(&vals[i]));
+    (
+        order.map(|i| vals[i]),
+        order.map(|i| DVec3::new(vecs[0][i], vecs[1][i], vecs[2][i])),
+    )
 }
 
 /// Rotation maximising `tr(R H) + prior * (q . q0)^2` where `H = sum w a b^T` (source a,
@@ -352,6 +371,22 @@ mod tests {
         let g = fit_rigid(&same, &moved, &[1.0; 4], DQuat::IDENTITY, 1e-6);
         assert!(rot_err(g.r, DQuat::IDENTITY) < 1e-9);
         assert!((g.apply(DVec3::ONE) - moved[0]).length() < 1e-12);
+    }
+
+    #[test]
+    fn sym_eigen3_decomposes_rank_deficient_matrices() {
+        // A hinge-like normal matrix: rank 2 with a known null axis.
+        let axis = DVec3::new(1.0, 2.0, 2.0) / 3.0;
+        let u = axis.any_orthonormal_vector();
+        let w = axis.cross(u);
+        let m = outer(u, u) * 5.0 + outer(w, w) * 2.0;
+        let (vals, vecs) = sym_eigen3(m);
+        assert!((vals[0] - 5.0).abs() < 1e-12 && (vals[1] - 2.0).abs() < 1e-12);
+        assert!(vals[2].abs() < 1e-12);
+        assert!(vecs[2].dot(axis).abs() > 1.0 - 1e-12);
+        for (l, e) in vals.iter().zip(vecs) {
+            assert!((m * e - e * *l).length() < 1e-12);
+        }
     }
 
     #[test]

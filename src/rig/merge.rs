@@ -1,8 +1,9 @@
 //! Modelling only what the motion needs: bones that never move relative to their parent
 //! are merged away, so a static capture ends as one root and a rigid body as one joint.
 //!
-//! The structural merges (`merge_at`) keep the RigGS pivot convention exact: a leaf joint
-//! is removed (its elements go to the parent bone); an only child absorbs its parent bone
+//! The structural merges (`merges_at`) keep the RigGS pivot convention exact: a leaf joint
+//! is removed (its elements go to the parent bone, or to a sibling bone, which shares its
+//! pivot); an only child absorbs its parent bone
 //! (the parent joint goes, the bone now pivots at the grandparent); a root with a single
 //! child hands the root role to that child. Which merges to make is decided by the caller
 //! from the fitting error (`rig_motion` merges greedily while the RMSE stays within a
@@ -26,28 +27,45 @@ fn children(b: &Bones) -> Vec<Vec<usize>> {
     c
 }
 
-/// The merge that bone `j` allows, whatever its motion: a leaf joins its parent, an only
-/// child absorbs its (non-root) parent, a root with one child hands the root role to it.
-/// None when the structure allows no merge at `j`.
-pub fn merge_at(b: &Bones, j: usize) -> Option<Merge> {
+/// The merges that bone `j` allows, whatever its motion: a leaf joins its parent or a
+/// sibling (a bone with the same pivot), an only child absorbs its (non-root) parent, a
+/// root with one child hands the root role to it. Empty when the structure allows none.
+pub fn merges_at(b: &Bones, j: usize) -> Vec<Merge> {
     let n = b.len();
     if n <= 1 || j >= n {
-        return None;
+        return Vec::new();
     }
     let children = children(b);
     // (joint removed, bone its elements go to, reparent)
-    let (gone, heir, reparent) = match b.parents[j] {
-        Some(p) if children[j].is_empty() => (j, p, None),
+    let plans: Vec<(usize, usize, Option<(usize, Option<usize>)>)> = match b.parents[j] {
+        Some(p) if children[j].is_empty() => std::iter::once(p)
+            .chain(children[p].iter().copied().filter(|&s| s != j))
+            .map(|heir| (j, heir, None))
+            .collect(),
         Some(p) if b.parents[p].is_some() && children[p].len() == 1 => {
-            (p, j, Some((j, b.parents[p])))
+            vec![(p, j, Some((j, b.parents[p])))]
         }
-        Some(_) => return None,
+        Some(_) => Vec::new(),
         None if children[j].len() == 1 => {
             let c = children[j][0];
-            (j, c, Some((c, None)))
+            vec![(j, c, Some((c, None)))]
         }
-        None => return None,
+        None => Vec::new(),
     };
+    plans
+        .into_iter()
+        .filter_map(|(gone, heir, reparent)| apply(b, gone, heir, reparent))
+        .collect()
+}
+
+/// Removes joint `gone`, hands its elements to `heir` and reparents one bone.
+fn apply(
+    b: &Bones,
+    gone: usize,
+    heir: usize,
+    reparent: Option<(usize, Option<usize>)>,
+) -> Option<Merge> {
+    let n = b.len();
     let mut parents = b.parents.clone();
     if let Some((c, np)) = reparent {
         parents[c] = np;

@@ -271,7 +271,7 @@ pub fn rig_motion(
         loop {
             let best = (0..bones.len())
                 .into_par_iter()
-                .filter_map(|j| merge::merge_at(&bones, j))
+                .flat_map_iter(|j| merge::merges_at(&bones, j))
                 .map(|(nb, map, gone)| {
                     let s2 = fit::Fit {
                         poses: remap_poses(&bones, &nb, &map, gone, &st.poses),
@@ -308,13 +308,19 @@ pub fn rig_motion(
             o.refine_iters,
         );
     }
-    let poses = st.poses;
-    // Weights (and rest positions) of every element against the fitted poses (the subset's
-    // rows are unchanged: each row depends only on its element, the bones and the poses).
-    let (w, rest) = if sub.idx.len() < rest.len() {
+    let mut poses = st.poses;
+    fit::canonical_gauge(&bones, &st.w, &mut poses);
+    fit::hemisphere_continuity(&mut poses);
+    // Weights (and rest positions) of every element against the fitted, gauge-fixed poses
+    // (the weights follow the poses, so the gauge fix costs no accuracy).
+    let (w, rest) = {
         let all_targets: Vec<&[[f32; 3]]> = train.iter().map(|&f| seq.frame(f)).collect();
         let cand = fit::candidates(&bones, &rest, o.fit.k + o.fit.extra_candidates);
-        let mut cur = rest.clone();
+        let mut cur = if sub.idx.len() < rest.len() {
+            rest.clone()
+        } else {
+            st.rest
+        };
         let mut w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
         if o.fit.solve_rest {
             for _ in 0..o.refine_iters.max(1) {
@@ -323,8 +329,6 @@ pub fn rig_motion(
             }
         }
         (w, cur)
-    } else {
-        (st.w, st.rest)
     };
     step("merge+refit", &mut lap);
 
@@ -369,15 +373,31 @@ pub fn rig_motion(
         );
         held_err += e * e;
         held_n += 1;
-        let fitted = pb.fit_frame(
-            &sub.frame(seq.frame(f)),
-            &ip,
-            &ip.local,
-            o.fit.smooth,
-            o.fit.sweeps * 2,
-            o.fit.gn_iters,
-        );
-        all[f] = Some(fitted);
+        // A fast frame's interpolated pose can start the fit in another basin: start from
+        // it and from both neighbours, keep the best.
+        let target = sub.frame(seq.frame(f));
+        let best = [&ip, &pa, &pbp]
+            .par_iter()
+            .map(|init| {
+                let p = pb.fit_frame(
+                    &target,
+                    init,
+                    &init.local,
+                    o.fit.smooth,
+                    o.fit.sweeps * 2,
+                    o.fit.gn_iters,
+                );
+                let e = fit::rmse(
+                    &bones,
+                    &rest_sub,
+                    &w_sub,
+                    &[&target],
+                    std::slice::from_ref(&p),
+                );
+                (e, p)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        all[f] = best.map(|(_, p)| p);
     }
     let mut full: Vec<Pose> = all
         .into_iter()

@@ -410,3 +410,134 @@ fn rest_solve_recovers_the_bind_pose_under_blended_weights() {
     );
     assert!(fit::rmse(&b, &solved, &w, &targets, &poses) < 1e-3 * before);
 }
+
+/// Hard weights: each element fully on its bone.
+fn hard_weights(bone: &[usize]) -> fit::Weights {
+    fit::Weights {
+        k: 1,
+        bone: bone.iter().map(|&j| j as u32).collect(),
+        w: vec![1.0; bone.len()],
+    }
+}
+
+/// Two-bone tube whose distal bone hinges about z at joint 1 by `amp * sin`.
+fn hinge_frames(amp: f64) -> (Bones, Vec<DVec3>, Vec<usize>, Sequence) {
+    let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
+    let poses: Vec<Pose> = (0..16)
+        .map(|t| Pose {
+            local: vec![
+                DQuat::from_axis_angle(DVec3::Y, 0.05 * t as f64),
+                DQuat::IDENTITY,
+                DQuat::from_rotation_z(amp * (t as f64 * 0.6).sin()),
+            ],
+            tau: DVec3::new(0.02 * t as f64, 0.0, 0.0),
+        })
+        .collect();
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    (b, pts, bone, seq)
+}
+
+#[test]
+fn refined_joint_moves_onto_the_hinge_across_its_axis_only() {
+    let (b, pts, bone, seq) = hinge_frames(0.9);
+    let w = hard_weights(&bone);
+    let mut off = b.clone();
+    off.joints[1] = DVec3::new(1.2, 0.1, 0.05);
+    let r = fit::refine_joints(&off, &pts, &w, &frames_of(&seq));
+    let j = r.joints[1];
+    // The hinge plane (x, y) is determined by the motion; the axis (z) is not and keeps
+    // the estimate it was given.
+    assert!((j.x - 1.0).abs() < 1e-4 && j.y.abs() < 1e-4, "joint {j}");
+    assert!((j.z - 0.05).abs() < 1e-6, "joint {j}");
+}
+
+#[test]
+fn refined_joint_stays_put_without_relative_motion_and_within_reach() {
+    let (b, pts, bone, seq) = hinge_frames(0.01);
+    let w = hard_weights(&bone);
+    let mut off = b.clone();
+    off.joints[1] = DVec3::new(1.2, 0.1, 0.05);
+    let r = fit::refine_joints(&off, &pts, &w, &frames_of(&seq));
+    assert_eq!(r.joints[1], off.joints[1], "0.6 degrees locate no joint");
+    // A joint placed far off the hinge moves at most half its shortest bone.
+    let (b, pts, bone, seq) = hinge_frames(0.9);
+    let mut far = b.clone();
+    far.joints[1] = DVec3::new(1.0, 0.9, 0.0);
+    let reach = 0.5 * (far.joints[1] - far.joints[0]).length();
+    let r = fit::refine_joints(&far, &pts, &hard_weights(&bone), &frames_of(&seq));
+    let moved = (r.joints[1] - far.joints[1]).length();
+    assert!(
+        moved <= reach + 1e-9 && moved > 0.5 * reach,
+        "moved {moved}, reach {reach}"
+    );
+    assert!(r.joints[1].y < far.joints[1].y, "toward the hinge");
+}
+
+#[test]
+fn free_twists_of_a_bare_bone_are_fixed_without_moving_anything() {
+    // Bone 1 has no elements: its twist about its segment is free, and a per-frame fit
+    // may leave it anywhere. Spin it frame by frame (children compensate exactly).
+    let (b, pts, bone) = tube(3, 1.0, 0.15, 4, 8);
+    let keep: Vec<usize> = (0..pts.len()).filter(|&i| bone[i] != 1).collect();
+    let pts: Vec<DVec3> = keep.iter().map(|&i| pts[i]).collect();
+    let bone: Vec<usize> = keep.iter().map(|&i| bone[i]).collect();
+    let w = hard_weights(&bone);
+    let poses = bending_poses(b.len(), 12, 0.5);
+    let spun: Vec<Pose> = poses
+        .iter()
+        .enumerate()
+        .map(|(f, p)| {
+            let twist = DQuat::from_rotation_x(2.9 * (f as f64 * 1.7).sin());
+            let mut q = p.clone();
+            q.local[1] = p.local[1] * twist;
+            q.local[2] = twist.inverse() * p.local[2];
+            q
+        })
+        .collect();
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let frames = frames_of(&seq);
+    let before = fit::rmse(&b, &pts, &w, &frames, &spun);
+    assert!(
+        before < 1e-6,
+        "spinning the bare bone changes nothing: {before}"
+    );
+    let (mut a, mut c) = (spun.clone(), poses.clone());
+    fit::canonical_gauge(&b, &w, &mut a);
+    fit::canonical_gauge(&b, &w, &mut c);
+    assert!(fit::rmse(&b, &pts, &w, &frames, &a) < 1e-6);
+    // The result does not depend on the spin it was given, so keys interpolate again.
+    for (x, y) in a.iter().zip(&c) {
+        for (qa, qc) in x.local.iter().zip(&y.local) {
+            assert!(qa.angle_between(*qc) < 1e-6, "{qa} vs {qc}");
+        }
+        assert!((x.tau - y.tau).length() < 1e-9);
+    }
+    let max_step = a
+        .windows(2)
+        .map(|p| p[0].local[1].angle_between(p[1].local[1]))
+        .fold(0.0, f64::max);
+    assert!(max_step < 0.5, "bone 1 keys step {max_step} rad");
+}
+
+#[test]
+fn a_leaf_may_merge_into_its_sibling() {
+    // Two leaves pivoting at joint 1: merging one into the other keeps their shared pivot.
+    let b = Bones {
+        parents: vec![None, Some(0), Some(1), Some(1)],
+        joints: vec![
+            DVec3::ZERO,
+            DVec3::X,
+            DVec3::new(2.0, 0.1, 0.0),
+            DVec3::new(2.0, -0.1, 0.0),
+        ],
+    };
+    let merges = super::merge::merges_at(&b, 2);
+    assert_eq!(merges.len(), 2, "into the parent and into the sibling");
+    let (nb, map, gone) = merges
+        .iter()
+        .find(|(_, map, _)| map[2] == map[3])
+        .expect("a sibling merge");
+    assert_eq!(*gone, 2);
+    assert_eq!(nb.parents, vec![None, Some(0), Some(1)]);
+    assert_eq!(nb.joints[map[3]], b.joints[3]);
+}
