@@ -481,11 +481,14 @@ impl<'a> Problem<'a> {
         let np = 3 * nb + 3;
         let pivots: Vec<DVec3> = (0..nb).map(|j| g[j].apply(b.pivot(j))).collect();
         let zero = || (vec![0.0; np * np], vec![0.0; np]);
-        let chunk = 256;
+        let chunk = (self.rest.len() / 32).max(256); // at most ~32 partial sums held at once
         let n = self.rest.len();
-        let (jtj, jte) = (0..n.div_ceil(chunk))
+        // Fixed chunks, each accumulated alone and summed in order: the fit (and the merge
+        // decisions that hang on it) is bit-for-bit repeatable whatever the threads do.
+        let parts: Vec<(Vec<f64>, Vec<f64>)> = (0..n.div_ceil(chunk))
             .into_par_iter()
-            .fold(zero, |(mut jtj, mut jte), c| {
+            .map(|c| {
+                let (mut jtj, mut jte) = zero();
                 let mut ys: Vec<(usize, DVec3)> = Vec::new();
                 for i in c * chunk..((c + 1) * chunk).min(n) {
                     ys.clear();
@@ -548,12 +551,12 @@ impl<'a> Problem<'a> {
                 }
                 (jtj, jte)
             })
-            .reduce(zero, |(mut a, mut b2), (c, d)| {
-                a.iter_mut().zip(c).for_each(|(x, y)| *x += y);
-                b2.iter_mut().zip(d).for_each(|(x, y)| *x += y);
-                (a, b2)
-            });
-        let mut jtj = jtj;
+            .collect();
+        let (mut jtj, mut jte) = zero();
+        for (a, b2) in parts {
+            jtj.iter_mut().zip(a).for_each(|(x, y)| *x += y);
+            jte.iter_mut().zip(b2).for_each(|(x, y)| *x += y);
+        }
         // Bone blocks filled their upper triangle only (and the translation blocks both).
         for r in 0..3 * nb {
             for c in 0..r {
@@ -1036,7 +1039,9 @@ pub fn rmse(
                 .map(|i| (w.skin(i, rest[i], &g) - v(tgt[i])).length_squared())
                 .sum::<f64>()
         })
-        .sum();
+        .collect::<Vec<f64>>()
+        .iter()
+        .sum(); // summed in frame order: the same bits whatever the thread count
     (sum / (n * targets.len()) as f64).sqrt()
 }
 

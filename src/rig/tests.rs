@@ -541,3 +541,31 @@ fn a_leaf_may_merge_into_its_sibling() {
     assert_eq!(nb.parents, vec![None, Some(0), Some(1)]);
     assert_eq!(nb.joints[map[3]], b.joints[3]);
 }
+
+#[test]
+fn rigging_is_repeatable_whatever_the_thread_count() {
+    // Merge decisions hang on tiny error differences, so sums must not depend on how
+    // rayon splits the work (1152 elements: several partial sums per normal equation).
+    let (b, pts, bone) = tube(2, 1.0, 0.15, 24, 24);
+    let seq = skin_rigid(&b, &pts, &bone, &bending_poses(3, 12, 0.8), 1.0 / 24.0);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool");
+        pool.install(|| {
+            let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default())
+                .expect("rig");
+            (
+                r.metrics.joints,
+                r.metrics.rmse_pct,
+                r.rig.animation.rotations,
+            )
+        })
+    };
+    let one = run(1);
+    let three = run(3);
+    assert_eq!(one.0, three.0);
+    assert_eq!(one.1.to_bits(), three.1.to_bits());
+    assert_eq!(one.2, three.2);
+}
