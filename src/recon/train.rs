@@ -98,7 +98,8 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
-            iterations: 6000,
+            // 6000 -> 9000 once the renderer became ~3x faster (~40 ms an iteration).
+            iterations: 9000,
             nodes: 512,
             init_gaussians: 8000,
             max_gaussians: 25_000,
@@ -121,9 +122,7 @@ impl Default for TrainConfig {
             lr_color: 2.5e-3,
             lr_node: 1.6e-4,
             lr_node_shape: 1e-2,
-            // 8x the first choice: the motion MLP was the part lagging behind (jumpingjack
-            // test PSNR at 1500 quick iterations 25.8 -> 28.2 dB, quadruped 20.9 -> 23.0).
-            lr_mlp: 6.4e-3,
+            lr_mlp: 8e-4,
             background: [1.0; 3],
             random_background: false,
             hull_resolution: 64,
@@ -147,6 +146,11 @@ impl TrainConfig {
             pos_freqs: 8,
             time_freqs: 6,
             hull_resolution: 48,
+            // 8x the default's: the small MLP lagged behind in short runs (jumpingjack test
+            // PSNR at 1500 iterations 25.8 -> 28.2 dB, quadruped 20.9 -> 23.0, walker
+            // unchanged); on the default preset it helped at 2000 iterations (27.4 -> 27.9)
+            // but not at 6000 (28.9 -> 28.6).
+            lr_mlp: 6.4e-3,
             ..Self::default()
         }
     }
