@@ -417,21 +417,17 @@ pub fn finetune(
         // Rates: positions decay 10x over the run.
         let fr = it as f32 / cfg.iterations as f32;
         adam.groups[g_means].lr = cfg.lr_position * extent * 0.1f32.powf(fr);
-        let gm = model.gaussians.clone();
-        let mut means = flat(&gm.means);
+        let gs = &mut model.gaussians;
+        let mut means = flat(&gs.means);
         adam.step(g_means, &mut means, &flat(&skin.pullback(&grads.means)));
-        unflatten(&means, &mut model.gaussians.means);
-        let mut sc = log_scales_flat(&gm.log_scales);
+        unflatten(&means, &mut gs.means);
+        let mut sc = log_scales_flat(&gs.log_scales);
         adam.step(g_scales, &mut sc, &log_scales_flat(&grads.log_scales));
-        set_log_scales(&mut model.gaussians.log_scales, &sc);
-        adam.step(
-            g_opacity,
-            &mut model.gaussians.opacity_logits,
-            &grads.opacity_logits,
-        );
-        let mut sh = flat(&gm.sh);
+        set_log_scales(&mut gs.log_scales, &sc);
+        adam.step(g_opacity, &mut gs.opacity_logits, &grads.opacity_logits);
+        let mut sh = flat(&gs.sh);
         adam.step(g_color, &mut sh, &flat(&grads.sh));
-        unflatten(&sh, &mut model.gaussians.sh);
+        unflatten(&sh, &mut gs.sh);
         if root {
             // Left perturbation exp(d) of the correction about the pivot moves a point q
             // (relative to the corrected pivot) by d x q: dL/dd = sum q x g; dL/dtau = sum g.
