@@ -358,7 +358,8 @@ impl<'a> Problem<'a> {
     /// Fits one frame's pose to `target` starting from `init`, with rotations pulled toward
     /// `prior_local` by `smooth`. Block j moves bone j's whole subtree rigidly about bone
     /// j's pivot (the root also translates), solved in closed form over every element the
-    /// subtree influences; parents are visited first.
+    /// subtree influences; parents are visited first. `sweeps` such sweeps (0: none), then
+    /// `gn_iters` Levenberg-Marquardt iterations on all rotations together.
     pub fn fit_frame(
         &self,
         target: &[[f32; 3]],
@@ -377,7 +378,7 @@ impl<'a> Problem<'a> {
         let prior = smooth.max(1e-9);
         let (mut src, mut dst, mut wts) = (Vec::new(), Vec::new(), Vec::new());
         let mut inside: Vec<(DVec3, f64)> = Vec::new();
-        for _ in 0..sweeps.max(1) {
+        for _ in 0..sweeps {
             for j in 0..b.len() {
                 let elems = &self.sub_elems[j];
                 let c = g[j].apply(b.pivot(j));
@@ -790,6 +791,42 @@ pub fn fit_poses(
     hemisphere_continuity(&mut poses);
     poses
 }
+
+/// Key step (radians) of any bone between neighbouring frames above which a frame is
+/// suspected of sitting at another point of a gauge freedom than its predecessor.
+const SPIN_JUMP: f64 = 1.5;
+
+/// Re-fits, in frame order, each frame whose keys jump by more than [`SPIN_JUMP`] from its
+/// predecessor: Levenberg-Marquardt only (the block sweeps are data-determined and would
+/// land on the same point), started from the predecessor's pose, kept when its error is
+/// within `tol` (relative) of the frame's own fit. Among the near-equal solutions the data
+/// allows (a weak bone's turn and its children's counter-turn) this picks the one
+/// continuous with the previous frame, so keys interpolate; ordinary fast motion that the
+/// data does determine keeps its own fit.
+pub fn continuity_pass(pb: &Problem, targets: &[&[[f32; 3]]], poses: &mut [Pose], tol: f64) {
+    let sse = |p: &Pose, t: &[[f32; 3]]| Problem::sse(&pb.predict(&globals(pb.bones, p)), t);
+    for f in 1..poses.len().min(targets.len()) {
+        let jump = poses[f]
+            .local
+            .iter()
+            .zip(&poses[f - 1].local)
+            .map(|(a, b)| a.angle_between(*b))
+            .fold(0.0, f64::max);
+        if jump < SPIN_JUMP {
+            continue;
+        }
+        let own = sse(&poses[f], targets[f]);
+        let prev = poses[f - 1].clone();
+        let p = pb.fit_frame(targets[f], &prev, &prev.local, 0.0, 0, CONTINUITY_ITERS);
+        if sse(&p, targets[f]) <= own * (1.0 + tol) {
+            poses[f] = p;
+        }
+    }
+    hemisphere_continuity(poses);
+}
+
+/// Levenberg-Marquardt iterations of a continuity re-fit.
+const CONTINUITY_ITERS: usize = 8;
 
 /// Solves the weights of every element over its candidate bones given the poses.
 pub fn fit_weights(

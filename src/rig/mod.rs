@@ -311,6 +311,10 @@ pub fn rig_motion(
     let mut poses = st.poses;
     fit::canonical_gauge(&bones, &st.w, &mut poses);
     fit::hemisphere_continuity(&mut poses);
+    {
+        let pb = fit::Problem::new(&bones, &st.rest, &st.w);
+        fit::continuity_pass(&pb, &targets, &mut poses, 1e-3);
+    }
     // Weights (and rest positions) of every element against the fitted, gauge-fixed poses
     // (the weights follow the poses, so the gauge fix costs no accuracy).
     let (w, rest) = {

@@ -569,3 +569,35 @@ fn rigging_is_repeatable_whatever_the_thread_count() {
     assert_eq!(one.1.to_bits(), three.1.to_bits());
     assert_eq!(one.2, three.2);
 }
+
+#[test]
+fn continuity_pass_undoes_spins_the_data_leaves_free() {
+    // The bare bone's twist is free; spin it by up to 166 degrees in alternate frames.
+    let (b, pts, bone) = tube(3, 1.0, 0.15, 4, 8);
+    let keep: Vec<usize> = (0..pts.len()).filter(|&i| bone[i] != 1).collect();
+    let pts: Vec<DVec3> = keep.iter().map(|&i| pts[i]).collect();
+    let bone: Vec<usize> = keep.iter().map(|&i| bone[i]).collect();
+    let w = hard_weights(&bone);
+    let poses = bending_poses(b.len(), 12, 0.5);
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let frames = frames_of(&seq);
+    let mut spun: Vec<Pose> = poses
+        .iter()
+        .enumerate()
+        .map(|(f, p)| {
+            let twist = DQuat::from_rotation_x(if f % 2 == 1 { 2.9 } else { 0.0 });
+            let mut q = p.clone();
+            q.local[1] = p.local[1] * twist;
+            q.local[2] = twist.inverse() * p.local[2];
+            q
+        })
+        .collect();
+    let pb = fit::Problem::new(&b, &pts, &w);
+    fit::continuity_pass(&pb, &frames, &mut spun, 1e-3);
+    assert!(fit::rmse(&b, &pts, &w, &frames, &spun) < 1e-5);
+    let max_step = spun
+        .windows(2)
+        .map(|p| p[0].local[1].angle_between(p[1].local[1]))
+        .fold(0.0, f64::max);
+    assert!(max_step < 0.5, "bone 1 keys step {max_step} rad");
+}
