@@ -96,19 +96,24 @@ pub struct Skin {
     pub b: Vec<[f32; 3]>,
 }
 
+/// A rotation as a row-major 3x3 matrix.
+fn rows3(q: DQuat) -> [[f64; 3]; 3] {
+    let m = glam::DMat3::from_quat(q);
+    std::array::from_fn(|r| std::array::from_fn(|c| m.col(c)[r]))
+}
+
+/// The frames `(lo, hi)` around time `t` in sorted `times` (equal at and beyond the ends).
+fn bracket(times: &[f32], t: f32) -> (usize, usize) {
+    let hi = times.partition_point(|&x| x < t).min(times.len() - 1);
+    (hi.saturating_sub(1), hi)
+}
+
 impl Skin {
     /// The blended maps `sum_j w_ij G_j` of every element, followed by `post` (applied last).
     pub fn new(w: &Weights, g: &[Rigid], post: Rigid) -> Skin {
         let mats: Vec<([[f64; 3]; 3], DVec3)> = g
             .iter()
-            .map(|r| {
-                let m = glam::DMat3::from_quat(post.r * r.r);
-                let cols = [m.x_axis, m.y_axis, m.z_axis];
-                (
-                    std::array::from_fn(|row| std::array::from_fn(|c| cols[c][row])),
-                    post.apply(r.t),
-                )
-            })
+            .map(|r| (rows3(post.r * r.r), post.apply(r.t)))
             .collect();
         let (a, b) = (0..w.len())
             .into_par_iter()
@@ -131,8 +136,7 @@ impl Skin {
                 }
                 if total == 0.0 {
                     // An element without weight stays where the root correction puts it.
-                    let m = glam::DMat3::from_quat(post.r);
-                    a = std::array::from_fn(|r| std::array::from_fn(|c| m.col(c)[r]));
+                    a = rows3(post.r);
                     b = post.t;
                 }
                 (a.map(|row| row.map(|v| v as f32)), b.as_vec3().to_array())
@@ -209,8 +213,7 @@ impl SkinnedModel {
     pub fn pose_at(&self, t: f32) -> Pose {
         let times = &self.times;
         let t = t.clamp(times[0], times[times.len() - 1]);
-        let hi = times.partition_point(|&x| x < t).min(times.len() - 1);
-        let lo = hi.saturating_sub(1);
+        let (lo, hi) = bracket(times, t);
         fit::interpolate(
             &self.poses[lo],
             &self.poses[hi],
@@ -301,8 +304,7 @@ fn frames_of(times: &[f32], views: &[View], seconds_per_unit: f64) -> Vec<usize>
         .iter()
         .map(|v| {
             let t = (v.time as f64 * seconds_per_unit) as f32;
-            let hi = times.partition_point(|&x| x < t).min(times.len() - 1);
-            let lo = hi.saturating_sub(1);
+            let (lo, hi) = bracket(times, t);
             if (times[hi] - t).abs() < (times[lo] - t).abs() {
                 hi
             } else {
@@ -443,6 +445,10 @@ pub fn finetune(
                 })
                 .reduce(|| (DVec3::ZERO, DVec3::ZERO), |a, b| (a.0 + b.0, a.1 + b.1));
             let (gr, gt) = g_root[frame];
+            // The gradient is for a left perturbation exp(d) E; stepping the rotation vector
+            // additively agrees with it while the corrections stay small, as they do here.
+            // The pivot comes from the view's time, the correction goes to its nearest frame
+            // (exact when view times are frame times, as for D-NeRF training views).
             let mut wv = w_c;
             adam.step(gr, &mut wv, &dw.as_vec3().to_array());
             let mut tv = t_c;
@@ -459,7 +465,9 @@ pub fn finetune(
         }
     }
     let tenth = (psnrs.len() / 10).max(1);
-    let mean = |s: &[f64]| s.iter().map(|p| p.min(99.0)).sum::<f64>() / s.len().max(1) as f64;
+    // NaN (a broken render) must show in the stats, and f64::min would turn it into 99.
+    let cap = |p: f64| if p.is_nan() { p } else { p.min(99.0) };
+    let mean = |s: &[f64]| s.iter().map(|p| cap(*p)).sum::<f64>() / s.len().max(1) as f64;
     Ok(FinetuneStats {
         iterations: cfg.iterations,
         seconds: start.elapsed().as_secs_f64(),
@@ -642,6 +650,9 @@ mod tests {
             m[0] += 0.04;
         }
         model.poses[1].tau.y += 0.03;
+        // A small root turn too, so the rotation gradient and its write-back are checked.
+        model.poses[1].local[0] =
+            (DQuat::from_rotation_y(0.05) * model.poses[1].local[0]).normalize();
         let views = views_of(&cam, &truth);
         let before = model.clone();
         let cfg = FinetuneConfig {
@@ -654,6 +665,8 @@ mod tests {
         let stats = finetune(&mut model, &views, 1.0, &cfg).unwrap();
         assert!(stats.root);
         assert!(stats.psnr_last > stats.psnr_first + 3.0, "{stats:?}");
+        let turn = model.poses[1].local[0].angle_between(truth.poses[1].local[0]);
+        assert!(turn < 0.025, "root turn left {turn} of 0.05 rad");
         let err = |m: &SkinnedModel| -> f64 {
             views
                 .iter()

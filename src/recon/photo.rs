@@ -10,7 +10,7 @@ use crate::render::{loss, RenderError};
 
 /// Margin around the differing pixels: two SSIM window radii (a window touching a
 /// differing pixel, and every pixel that window's gradient reaches).
-const MARGIN: usize = 10;
+const MARGIN: usize = 2 * loss::RADIUS;
 
 /// Loss value, training PSNR and the gradients the renderer's backward takes.
 #[derive(Clone, Debug)]
@@ -124,7 +124,14 @@ pub fn image_loss(
             let d = a - b;
             mask_l += d.abs() as f64;
             // sign(d), 0 at 0: an exact match pulls neither way.
-            let s = if d == 0.0 { 0.0 } else { d.signum() };
+            // NaN (a broken render) contributes no gradient rather than poisoning all of it.
+            let s = if d > 0.0 {
+                1.0
+            } else if d < 0.0 {
+                -1.0
+            } else {
+                0.0
+            };
             mask_weight * s / npix
         })
         .collect();

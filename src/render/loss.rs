@@ -65,7 +65,8 @@ pub fn psnr<R: Real>(a: &[[R; 3]], b: &[[R; 3]], w: u32, h: u32) -> Result<f64, 
     Ok(-10.0 * mse.log10())
 }
 
-const RADIUS: usize = 5;
+/// Half-width of the SSIM window in pixels.
+pub(crate) const RADIUS: usize = 5;
 
 fn window() -> [f64; 2 * RADIUS + 1] {
     let mut k: [f64; 2 * RADIUS + 1] =

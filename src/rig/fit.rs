@@ -53,6 +53,16 @@ impl Bones {
     pub fn segment(&self, j: usize) -> (DVec3, DVec3) {
         (self.pivot(j), self.joints[j])
     }
+    /// Children of every joint.
+    pub fn children(&self) -> Vec<Vec<usize>> {
+        let mut c = vec![Vec::new(); self.len()];
+        for (j, p) in self.parents.iter().enumerate() {
+            if let Some(p) = p {
+                c[*p].push(j);
+            }
+        }
+        c
+    }
 }
 
 /// One frame's pose: local rotation per bone about its pivot, and the root translation.
@@ -295,12 +305,7 @@ impl<'a> Problem<'a> {
     /// Prepares subtree membership and per-subtree element lists.
     pub fn new(bones: &'a Bones, rest: &'a [DVec3], weights: &'a Weights) -> Self {
         let n = bones.len();
-        let mut children = vec![Vec::new(); n];
-        for (j, p) in bones.parents.iter().enumerate() {
-            if let Some(p) = p {
-                children[*p].push(j);
-            }
-        }
+        let children = bones.children();
         let (mut tin, mut tout) = (vec![0; n], vec![0; n]);
         let mut clock = 0;
         let mut stack: Vec<(usize, bool)> = (0..n)
@@ -709,12 +714,7 @@ pub fn canonical_gauge(b: &Bones, w: &Weights, poses: &mut [Pose]) {
         support[*bj as usize] += wv.max(0.0);
     }
     let floor = WEAK_SUPPORT * w.len() as f64 / nb as f64;
-    let mut children = vec![Vec::new(); nb];
-    for (j, p) in b.parents.iter().enumerate() {
-        if let Some(p) = p {
-            children[*p].push(j);
-        }
-    }
+    let children = b.children();
     let weak: Vec<usize> = (0..nb)
         .rev()
         .filter(|&j| support[j] < floor && !children[j].is_empty())
@@ -1128,7 +1128,7 @@ const MIN_JOINT_ANGLE: f64 = 0.035;
 /// motion (Le & Deng 2014 style): per frame, rigid fits F of each bone's dominant elements;
 /// joint p goes to argmin_x sum_t sum_(a, b) |F_a x - F_b x|^2 over the bones meeting at p
 /// (bone p and its children), moving only along the directions the motion determines and
-/// at most half the shortest bone there, so hinges (whose axis leaves a line of solutions)
+/// at most half the shortest bone near it, so hinges (whose axis leaves a line of solutions)
 /// and nearly rigid neighbours keep the medial estimate.
 pub fn refine_joints(b: &Bones, rest: &[DVec3], w: &Weights, targets: &[&[[f32; 3]]]) -> Bones {
     let nb = b.len();
@@ -1148,8 +1148,9 @@ pub fn refine_joints(b: &Bones, rest: &[DVec3], w: &Weights, targets: &[&[[f32; 
         })
         .collect();
     let mut out = b.clone();
+    let children = b.children();
     for p in 0..nb {
-        let mut meet: Vec<usize> = (0..nb).filter(|&c| b.parents[c] == Some(p)).collect();
+        let mut meet: Vec<usize> = children[p].clone();
         if meet.is_empty() {
             continue;
         }
@@ -1186,17 +1187,17 @@ pub fn refine_joints(b: &Bones, rest: &[DVec3], w: &Weights, targets: &[&[[f32; 
                 step += e * (e.dot(r) / l);
             }
         }
-        // A joint stays within half its shortest bone of where the skeleton put it: noisy
-        // fits of small parts must not fling it out of the body.
+        // A joint stays within half the shortest bone near it (bone p, its children's and
+        // its grandchildren's bones) of where the skeleton put it: noisy fits of small parts
+        // must not fling it out of the body, and a short bone just below marks a small part.
         let reach = meet
             .iter()
             .flat_map(|&j| {
                 let (a, c) = b.segment(j);
-                let own = (c - a).length();
-                let below = (0..nb)
-                    .filter(move |&k| b.parents[k] == Some(j))
-                    .map(move |k| (b.joints[k] - b.joints[j]).length());
-                std::iter::once(own).chain(below)
+                let below = children[j]
+                    .iter()
+                    .map(move |&k| (b.joints[k] - b.joints[j]).length());
+                std::iter::once((c - a).length()).chain(below)
             })
             .filter(|l| *l > 0.0)
             .fold(f64::INFINITY, f64::min)

@@ -16,17 +16,6 @@ use super::fit::{Bones, Weights};
 /// removed joint.
 pub type Merge = (Bones, Vec<usize>, usize);
 
-/// Children of every joint.
-fn children(b: &Bones) -> Vec<Vec<usize>> {
-    let mut c = vec![Vec::new(); b.len()];
-    for (j, p) in b.parents.iter().enumerate() {
-        if let Some(p) = p {
-            c[*p].push(j);
-        }
-    }
-    c
-}
-
 /// The merges that bone `j` allows, whatever its motion: a leaf joins its parent or a
 /// sibling (a bone with the same pivot), an only child absorbs its (non-root) parent, a
 /// root with one child hands the root role to it. Empty when the structure allows none.
@@ -35,7 +24,7 @@ pub fn merges_at(b: &Bones, j: usize) -> Vec<Merge> {
     if n <= 1 || j >= n {
         return Vec::new();
     }
-    let children = children(b);
+    let children = b.children();
     // (joint removed, bone its elements go to, reparent)
     let plans: Vec<(usize, usize, Option<(usize, Option<usize>)>)> = match b.parents[j] {
         Some(p) if children[j].is_empty() => std::iter::once(p)

@@ -407,7 +407,10 @@ pub fn rig_motion(
         .into_iter()
         .map(|p| p.unwrap_or(Pose::identity(bones.len())))
         .collect();
-    fit::hemisphere_continuity(&mut full);
+    // Held-out frames were fitted on their own; keep their keys continuous with the rest.
+    let sub_all: Vec<Vec<[f32; 3]>> = (0..t_all).map(|f| sub.frame(seq.frame(f))).collect();
+    let sub_refs: Vec<&[[f32; 3]]> = sub_all.iter().map(|f| f.as_slice()).collect();
+    fit::continuity_pass(&pb, &sub_refs, &mut full, 1e-3);
     let every: Vec<&[[f32; 3]]> = (0..t_all).map(|f| seq.frame(f)).collect();
     let rmse = fit::rmse(&bones, &rest, &w, &every, &full);
     step("heldout+eval", &mut lap);
