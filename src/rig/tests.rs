@@ -473,28 +473,43 @@ fn refined_joint_stays_put_without_relative_motion_and_within_reach() {
     assert!(r.joints[1].y < far.joints[1].y, "toward the hinge");
 }
 
-#[test]
-fn free_twists_of_a_bare_bone_are_fixed_without_moving_anything() {
-    // Bone 1 has no elements: its twist about its segment is free, and a per-frame fit
-    // may leave it anywhere. Spin it frame by frame (children compensate exactly).
+/// A three-bone tube whose bone 1 has no elements, its bending poses, and those poses with
+/// bone 1 spun by `twist(frame)` about its segment (its child compensates exactly).
+fn bare_bone_tube(
+    twist: impl Fn(usize) -> f64,
+) -> (
+    Bones,
+    Vec<DVec3>,
+    fit::Weights,
+    Vec<Pose>,
+    Vec<Pose>,
+    Sequence,
+) {
     let (b, pts, bone) = tube(3, 1.0, 0.15, 4, 8);
     let keep: Vec<usize> = (0..pts.len()).filter(|&i| bone[i] != 1).collect();
     let pts: Vec<DVec3> = keep.iter().map(|&i| pts[i]).collect();
     let bone: Vec<usize> = keep.iter().map(|&i| bone[i]).collect();
-    let w = hard_weights(&bone);
     let poses = bending_poses(b.len(), 12, 0.5);
-    let spun: Vec<Pose> = poses
+    let spun = poses
         .iter()
         .enumerate()
         .map(|(f, p)| {
-            let twist = DQuat::from_rotation_x(2.9 * (f as f64 * 1.7).sin());
-            let mut q = p.clone();
-            q.local[1] = p.local[1] * twist;
-            q.local[2] = twist.inverse() * p.local[2];
-            q
+            let q = DQuat::from_rotation_x(twist(f));
+            let mut out = p.clone();
+            out.local[1] = p.local[1] * q;
+            out.local[2] = q.inverse() * p.local[2];
+            out
         })
         .collect();
     let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    (b, pts, hard_weights(&bone), poses, spun, seq)
+}
+
+#[test]
+fn free_twists_of_a_bare_bone_are_fixed_without_moving_anything() {
+    // Bone 1 has no elements: its twist about its segment is free, and a per-frame fit
+    // may leave it anywhere. Spin it frame by frame.
+    let (b, pts, w, poses, spun, seq) = bare_bone_tube(|f| 2.9 * (f as f64 * 1.7).sin());
     let frames = frames_of(&seq);
     let before = fit::rmse(&b, &pts, &w, &frames, &spun);
     assert!(
@@ -572,26 +587,9 @@ fn rigging_is_repeatable_whatever_the_thread_count() {
 
 #[test]
 fn continuity_pass_undoes_spins_the_data_leaves_free() {
-    // The bare bone's twist is free; spin it by up to 166 degrees in alternate frames.
-    let (b, pts, bone) = tube(3, 1.0, 0.15, 4, 8);
-    let keep: Vec<usize> = (0..pts.len()).filter(|&i| bone[i] != 1).collect();
-    let pts: Vec<DVec3> = keep.iter().map(|&i| pts[i]).collect();
-    let bone: Vec<usize> = keep.iter().map(|&i| bone[i]).collect();
-    let w = hard_weights(&bone);
-    let poses = bending_poses(b.len(), 12, 0.5);
-    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    // The bare bone's twist is free; spin it by 166 degrees in alternate frames.
+    let (b, pts, w, _, mut spun, seq) = bare_bone_tube(|f| if f % 2 == 1 { 2.9 } else { 0.0 });
     let frames = frames_of(&seq);
-    let mut spun: Vec<Pose> = poses
-        .iter()
-        .enumerate()
-        .map(|(f, p)| {
-            let twist = DQuat::from_rotation_x(if f % 2 == 1 { 2.9 } else { 0.0 });
-            let mut q = p.clone();
-            q.local[1] = p.local[1] * twist;
-            q.local[2] = twist.inverse() * p.local[2];
-            q
-        })
-        .collect();
     let pb = fit::Problem::new(&b, &pts, &w);
     fit::continuity_pass(&pb, &frames, &mut spun, 1e-3);
     assert!(fit::rmse(&b, &pts, &w, &frames, &spun) < 1e-5);
