@@ -21,8 +21,8 @@
 //! frame to frame.
 
 use super::math::{
-    fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp, solve_dense,
-    sym_eigen3, v, Rigid,
+    chordal_mean, fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp,
+    solve_dense, sym_eigen3, v, Rigid,
 };
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
@@ -673,20 +673,7 @@ fn smoothing_priors(poses: &[Pose]) -> Vec<Vec<DQuat>> {
                     if f == 0 || f + 1 >= t {
                         return own;
                     }
-                    let mut acc = glam::DVec4::ZERO;
-                    for g in [f.wrapping_sub(1), f + 1] {
-                        if g < t {
-                            let q = poses[g].local[b];
-                            let q = if q.dot(own) < 0.0 { -q } else { q };
-                            acc += glam::DVec4::new(q.x, q.y, q.z, q.w);
-                        }
-                    }
-                    if acc.length_squared() < 1e-20 {
-                        own
-                    } else {
-                        let a = acc.normalize();
-                        DQuat::from_xyzw(a.x, a.y, a.z, a.w)
-                    }
+                    chordal_mean([poses[f - 1].local[b], poses[f + 1].local[b]], own).unwrap_or(own)
                 })
                 .collect()
         })
@@ -733,17 +720,12 @@ pub fn canonical_gauge(b: &Bones, w: &Weights, poses: &mut [Pose]) {
         // Children first: a weak bone then follows its already canonical children.
         for &j in &weak {
             let gj = g[j];
-            let mut acc = glam::DVec4::ZERO;
-            for &c in &children[j] {
-                let r = (g[c].r * gj.r.inverse()).normalize();
-                let r = if r.w < 0.0 { -r } else { r };
-                acc += glam::DVec4::new(r.x, r.y, r.z, r.w);
-            }
-            if acc.length_squared() < 1e-20 {
+            let rel = children[j]
+                .iter()
+                .map(|&c| (g[c].r * gj.r.inverse()).normalize());
+            let Some(r) = chordal_mean(rel, DQuat::IDENTITY) else {
                 continue;
-            }
-            let a = acc.normalize();
-            let r = DQuat::from_xyzw(a.x, a.y, a.z, a.w);
+            };
             let (p0, p1) = (gj.apply(b.pivot(j)), gj.apply(b.joints[j]));
             let axis = p1 - p0;
             let q = if axis.length() > 1e-9 * scale {

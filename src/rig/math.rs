@@ -157,6 +157,20 @@ pub fn rotation_from_covariance(h: DMat3, q0: DQuat, prior: f64) -> DQuat {
     }
 }
 
+/// Normalised mean of rotations, each taken in the hemisphere of `reference` (the chordal
+/// mean); None when they cancel out.
+pub fn chordal_mean(qs: impl IntoIterator<Item = DQuat>, reference: DQuat) -> Option<DQuat> {
+    let mut acc = glam::DVec4::ZERO;
+    for q in qs {
+        let q = if q.dot(reference) < 0.0 { -q } else { q };
+        acc += glam::DVec4::new(q.x, q.y, q.z, q.w);
+    }
+    (acc.length_squared() >= 1e-20).then(|| {
+        let a = acc.normalize();
+        DQuat::from_xyzw(a.x, a.y, a.z, a.w)
+    })
+}
+
 /// Weighted rigid fit with a free translation: (R, t) minimising `sum w |R a + t - b|^2`,
 /// pulled toward `q0` by `prior` (relative to the spread of the data).
 pub fn fit_rigid(src: &[DVec3], dst: &[DVec3], w: &[f64], q0: DQuat, prior: f64) -> Rigid {

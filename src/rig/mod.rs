@@ -310,7 +310,6 @@ pub fn rig_motion(
     }
     let mut poses = st.poses;
     fit::canonical_gauge(&bones, &st.w, &mut poses);
-    fit::hemisphere_continuity(&mut poses);
     {
         let pb = fit::Problem::new(&bones, &st.rest, &st.w);
         fit::continuity_pass(&pb, &targets, &mut poses, 1e-3);
@@ -345,6 +344,9 @@ pub fn rig_motion(
     for (p, &f) in poses.iter().zip(&train) {
         all[f] = Some(p.clone());
     }
+    // Every frame restricted to the pose subset (held-out fits and the continuity pass).
+    let sub_all: Vec<Vec<[f32; 3]>> = (0..t_all).map(|f| sub.frame(seq.frame(f))).collect();
+    let sub_refs: Vec<&[[f32; 3]]> = sub_all.iter().map(|f| f.as_slice()).collect();
     let mut held_err = 0.0;
     let mut held_n = 0usize;
     for f in 0..t_all {
@@ -379,12 +381,12 @@ pub fn rig_motion(
         held_n += 1;
         // A fast frame's interpolated pose can start the fit in another basin: start from
         // it and from both neighbours, keep the best.
-        let target = sub.frame(seq.frame(f));
+        let target = sub_refs[f];
         let best = [&ip, &pa, &pbp]
             .par_iter()
             .map(|init| {
                 let p = pb.fit_frame(
-                    &target,
+                    target,
                     init,
                     &init.local,
                     o.fit.smooth,
@@ -395,7 +397,7 @@ pub fn rig_motion(
                     &bones,
                     &rest_sub,
                     &w_sub,
-                    &[&target],
+                    &[target],
                     std::slice::from_ref(&p),
                 );
                 (e, p)
@@ -408,8 +410,6 @@ pub fn rig_motion(
         .map(|p| p.unwrap_or(Pose::identity(bones.len())))
         .collect();
     // Held-out frames were fitted on their own; keep their keys continuous with the rest.
-    let sub_all: Vec<Vec<[f32; 3]>> = (0..t_all).map(|f| sub.frame(seq.frame(f))).collect();
-    let sub_refs: Vec<&[[f32; 3]]> = sub_all.iter().map(|f| f.as_slice()).collect();
     fit::continuity_pass(&pb, &sub_refs, &mut full, 1e-3);
     let every: Vec<&[[f32; 3]]> = (0..t_all).map(|f| seq.frame(f)).collect();
     let rmse = fit::rmse(&bones, &rest, &w, &every, &full);
