@@ -56,6 +56,11 @@ impl Adam {
         self.groups.len() - 1
     }
 
+    /// One Adam step on group `g` whose parameters are 3-vectors (stepped in place).
+    pub fn step3(&mut self, g: usize, params: &mut [[f32; 3]], grads: &[[f32; 3]]) {
+        self.step(g, params.as_flattened_mut(), grads.as_flattened());
+    }
+
     /// One Adam step on group `g`.
     pub fn step(&mut self, g: usize, params: &mut [f32], grads: &[f32]) {
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);

@@ -274,27 +274,19 @@ pub struct FinetuneStats {
     pub root: bool,
 }
 
-fn flat(v: &[[f32; 3]]) -> Vec<f32> {
-    v.iter().flatten().copied().collect()
-}
-
-fn unflatten(flat: &[f32], out: &mut [[f32; 3]]) {
-    for (o, c) in out.iter_mut().zip(flat.chunks_exact(3)) {
-        *o = [c[0], c[1], c[2]];
+/// The log-scales as one flat slice (isotropic: one per Gaussian, else three).
+fn log_scales(s: &LogScales<f32>) -> &[f32] {
+    match s {
+        LogScales::Isotropic(v) => v,
+        LogScales::Anisotropic(v) => v.as_flattened(),
     }
 }
 
-fn log_scales_flat(s: &LogScales<f32>) -> Vec<f32> {
+/// The log-scales as one flat mutable slice.
+fn log_scales_mut(s: &mut LogScales<f32>) -> &mut [f32] {
     match s {
-        LogScales::Isotropic(v) => v.clone(),
-        LogScales::Anisotropic(v) => v.iter().flatten().copied().collect(),
-    }
-}
-
-fn set_log_scales(s: &mut LogScales<f32>, flat: &[f32]) {
-    match s {
-        LogScales::Isotropic(v) => v.copy_from_slice(flat),
-        LogScales::Anisotropic(v) => unflatten(flat, v),
+        LogScales::Isotropic(v) => v,
+        LogScales::Anisotropic(v) => v.as_flattened_mut(),
     }
 }
 
@@ -358,7 +350,7 @@ pub fn finetune(
     let extent = crate::scene::bbox_diagonal(&model.gaussians.means).max(1e-6);
     let mut adam = Adam::default();
     let g_means = adam.add_group("means", n * 3, 3, cfg.lr_position * extent);
-    let ns = log_scales_flat(&model.gaussians.log_scales).len();
+    let ns = log_scales(&model.gaussians.log_scales).len();
     let g_scales = adam.add_group("scales", ns, ns / n.max(1), cfg.lr_scale);
     let g_opacity = adam.add_group("opacity", n, 1, cfg.lr_opacity);
     let g_color = adam.add_group("color", model.gaussians.sh.len() * 3, 3, cfg.lr_color);
@@ -420,16 +412,14 @@ pub fn finetune(
         let fr = it as f32 / cfg.iterations as f32;
         adam.groups[g_means].lr = cfg.lr_position * extent * 0.1f32.powf(fr);
         let gs = &mut model.gaussians;
-        let mut means = flat(&gs.means);
-        adam.step(g_means, &mut means, &flat(&skin.pullback(&grads.means)));
-        unflatten(&means, &mut gs.means);
-        let mut sc = log_scales_flat(&gs.log_scales);
-        adam.step(g_scales, &mut sc, &log_scales_flat(&grads.log_scales));
-        set_log_scales(&mut gs.log_scales, &sc);
+        adam.step3(g_means, &mut gs.means, &skin.pullback(&grads.means));
+        adam.step(
+            g_scales,
+            log_scales_mut(&mut gs.log_scales),
+            log_scales(&grads.log_scales),
+        );
         adam.step(g_opacity, &mut gs.opacity_logits, &grads.opacity_logits);
-        let mut sh = flat(&gs.sh);
-        adam.step(g_color, &mut sh, &flat(&grads.sh));
-        unflatten(&sh, &mut gs.sh);
+        adam.step3(g_color, &mut gs.sh, &grads.sh);
         if root {
             // Left perturbation exp(d) of the correction about the pivot moves a point q
             // (relative to the corrected pivot) by d x q: dL/dd = sum q x g; dL/dtau = sum g.

@@ -531,10 +531,7 @@ impl Trainer {
         // Adam updates.
         let gr = self.groups;
         let model = &mut self.model;
-        let flat = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
-        let mut means = flat(&model.gaussians.means);
-        self.adam.step(gr.means, &mut means, &flat(&wg.x));
-        unflatten(&means, &mut model.gaussians.means);
+        self.adam.step3(gr.means, &mut model.gaussians.means, &wg.x);
         if let (LogScales::Isotropic(s), LogScales::Isotropic(gs)) =
             (&mut model.gaussians.log_scales, &grads.log_scales)
         {
@@ -545,12 +542,10 @@ impl Trainer {
             &mut model.gaussians.opacity_logits,
             &grads.opacity_logits,
         );
-        let mut sh = flat(&model.gaussians.sh);
-        self.adam.step(gr.color, &mut sh, &flat(&grads.sh));
-        unflatten(&sh, &mut model.gaussians.sh);
-        let mut np = flat(&model.nodes.positions);
-        self.adam.step(gr.node_pos, &mut np, &flat(&node_pos_grad));
-        unflatten(&np, &mut model.nodes.positions);
+        self.adam
+            .step3(gr.color, &mut model.gaussians.sh, &grads.sh);
+        self.adam
+            .step3(gr.node_pos, &mut model.nodes.positions, &node_pos_grad);
         self.adam.step(gr.node_rho, &mut model.nodes.rho, &wg.rho);
         self.adam
             .step(gr.node_omega, &mut model.nodes.omega, &wg.omega);
@@ -685,12 +680,6 @@ fn retain_by<T>(v: &mut Vec<T>, keep: &[bool]) {
         i += 1;
         keep[i - 1]
     });
-}
-
-fn unflatten(flat: &[f32], out: &mut [[f32; 3]]) {
-    for (o, c) in out.iter_mut().zip(flat.chunks_exact(3)) {
-        *o = [c[0], c[1], c[2]];
-    }
 }
 
 /// Mean PSNR and SSIM of the node-driven model over `views`.
