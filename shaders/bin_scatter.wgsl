@@ -21,12 +21,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
     }
     // Visible depths are finite and >= NEAR > 0: their bits sort like the numbers.
     let key = bitcast<u32>(s.c.y);
-    let tx0 = s.rect.x / TILE;
-    let tx1 = (s.rect.z - 1u) / TILE + 1u;
-    let ty0 = s.rect.y / TILE;
-    let ty1 = (s.rect.w - 1u) / TILE + 1u;
-    for (var ty = ty0; ty < ty1; ty++) {
-        for (var tx = tx0; tx < tx1; tx++) {
+    let tr = tile_range(s.rect);
+    for (var ty = tr.y; ty < tr.w; ty++) {
+        for (var tx = tr.x; tx < tr.z; tx++) {
             let t = ty * grid.tiles_x + tx;
             let k = tile_start[t] + atomicAdd(&cursor[t], 1u);
             entries[k] = i;

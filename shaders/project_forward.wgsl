@@ -40,12 +40,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
     }
     out_splats[i] = s;
     if s.rect.x < s.rect.z && s.rect.y < s.rect.w {
-        let tx0 = s.rect.x / TILE;
-        let tx1 = (s.rect.z - 1u) / TILE + 1u;
-        let ty0 = s.rect.y / TILE;
-        let ty1 = (s.rect.w - 1u) / TILE + 1u;
-        for (var ty = ty0; ty < ty1; ty++) {
-            for (var tx = tx0; tx < tx1; tx++) {
+        let tr = tile_range(s.rect);
+        for (var ty = tr.y; ty < tr.w; ty++) {
+            for (var tx = tr.x; tx < tr.z; tx++) {
                 atomicAdd(&tile_counts[ty * view.dims.z + tx], 1u);
             }
         }

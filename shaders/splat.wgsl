@@ -38,3 +38,9 @@ const TILE: u32 = 16u;
 fn finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
 }
+
+// The tiles [x0, y0, x1, y1) a non-empty splat box touches (binning counts and scatter
+// must agree on them exactly).
+fn tile_range(rect: vec4<u32>) -> vec4<u32> {
+    return vec4<u32>(rect.x / TILE, rect.y / TILE, (rect.z - 1u) / TILE + 1u, (rect.w - 1u) / TILE + 1u);
+}
