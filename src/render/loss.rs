@@ -4,6 +4,7 @@
 
 use super::real::Real;
 use super::RenderError;
+use rayon::prelude::*;
 
 fn check<R>(a: &[[R; 3]], b: &[[R; 3]], w: u32, h: u32) -> Result<(), RenderError> {
     let n = w as usize * h as usize;
@@ -76,42 +77,43 @@ fn window() -> [f64; 2 * RADIUS + 1] {
     k
 }
 
-/// Separable zero-padded Gaussian blur of one plane (its own adjoint: the window is symmetric).
-fn blur<R: Real>(
-    src: &[R],
-    w: usize,
-    h: usize,
-    k: &[R; 2 * RADIUS + 1],
-    tmp: &mut [R],
-    dst: &mut [R],
-) {
-    for y in 0..h {
-        for x in 0..w {
-            let mut s = R::c(0.0);
+/// Separable zero-padded Gaussian blur of one plane (its own adjoint: the window is
+/// symmetric). Rows are blurred in parallel; every output pixel is the same ordered sum
+/// whatever the thread count.
+fn blur<R: Real>(src: &[R], w: usize, h: usize, k: &[R; 2 * RADIUS + 1]) -> Vec<R> {
+    let zero = R::c(0.0);
+    let mut tmp = vec![zero; w * h];
+    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, out) in row.iter_mut().enumerate() {
+            let mut s = zero;
             for (i, kv) in k.iter().enumerate() {
                 let xx = x as isize + i as isize - RADIUS as isize;
                 if xx >= 0 && (xx as usize) < w {
                     s += *kv * src[y * w + xx as usize];
                 }
             }
-            tmp[y * w + x] = s;
+            *out = s;
         }
-    }
-    for y in 0..h {
-        for x in 0..w {
-            let mut s = R::c(0.0);
+    });
+    let mut dst = vec![zero; w * h];
+    dst.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, out) in row.iter_mut().enumerate() {
+            let mut s = zero;
             for (i, kv) in k.iter().enumerate() {
                 let yy = y as isize + i as isize - RADIUS as isize;
                 if yy >= 0 && (yy as usize) < h {
                     s += *kv * tmp[yy as usize * w + x];
                 }
             }
-            dst[y * w + x] = s;
+            *out = s;
         }
-    }
+    });
+    dst
 }
 
 /// Mean SSIM over pixels and channels, and its gradient w.r.t. `a` (a loss uses `1 - ssim`).
+/// Channels run in parallel and their sums are added in channel order, so the value does
+/// not depend on the thread count.
 pub fn ssim<R: Real>(
     a: &[[R; 3]],
     b: &[[R; 3]],
@@ -128,50 +130,56 @@ pub fn ssim<R: Real>(
     let (c1, c2) = (R::c(0.01f64.powi(2)), R::c(0.03f64.powi(2)));
     let zero = R::c(0.0);
     let two = R::c(2.0);
+    let inv = R::c(1.0 / (3.0 * n as f64));
+    let blurred = |f: &(dyn Fn(usize) -> R + Sync)| {
+        let plane: Vec<R> = (0..n).map(f).collect();
+        blur(&plane, wu, hu, &k)
+    };
+    let per_channel: Vec<(R, Vec<R>)> = (0..3usize)
+        .into_par_iter()
+        .map(|c| {
+            let mu_a = blurred(&|i| a[i][c]);
+            let mu_b = blurred(&|i| b[i][c]);
+            let e_aa = blurred(&|i| a[i][c] * a[i][c]);
+            let e_bb = blurred(&|i| b[i][c] * b[i][c]);
+            let e_ab = blurred(&|i| a[i][c] * b[i][c]);
+            let mut total = zero;
+            let mut g_mu = vec![zero; n];
+            let mut g_aa = vec![zero; n];
+            let mut g_ab = vec![zero; n];
+            for i in 0..n {
+                let (ma, mb) = (mu_a[i], mu_b[i]);
+                let saa = e_aa[i] - ma * ma;
+                let sbb = e_bb[i] - mb * mb;
+                let sab = e_ab[i] - ma * mb;
+                let a1 = two * ma * mb + c1;
+                let a2 = two * sab + c2;
+                let b1 = ma * ma + mb * mb + c1;
+                let b2 = saa + sbb + c2;
+                let s = a1 * a2 / (b1 * b2);
+                total += s;
+                let ds_mu = two * mb * a2 / (b1 * b2) - two * ma * s / b1;
+                let ds_saa = -s / b2;
+                let ds_sab = two * a1 / (b1 * b2);
+                g_mu[i] = (ds_mu - two * ma * ds_saa - mb * ds_sab) * inv;
+                g_aa[i] = ds_saa * inv;
+                g_ab[i] = ds_sab * inv;
+            }
+            let b_mu = blur(&g_mu, wu, hu, &k);
+            let b_aa = blur(&g_aa, wu, hu, &k);
+            let b_ab = blur(&g_ab, wu, hu, &k);
+            let g: Vec<R> = (0..n)
+                .map(|i| b_mu[i] + two * a[i][c] * b_aa[i] + b[i][c] * b_ab[i])
+                .collect();
+            (total, g)
+        })
+        .collect();
     let mut grad = vec![[zero; 3]; n];
     let mut total = zero;
-    let mut tmp = vec![zero; n];
-    let plane = |f: &dyn Fn(usize) -> R| (0..n).map(f).collect::<Vec<R>>();
-    let blurred = |src: &[R], tmp: &mut [R]| {
-        let mut out = vec![zero; n];
-        blur(src, wu, hu, &k, tmp, &mut out);
-        out
-    };
-    let inv = R::c(1.0 / (3.0 * n as f64));
-    for c in 0..3 {
-        let pa = plane(&|i| a[i][c]);
-        let pb = plane(&|i| b[i][c]);
-        let mu_a = blurred(&pa, &mut tmp);
-        let mu_b = blurred(&pb, &mut tmp);
-        let e_aa = blurred(&plane(&|i| pa[i] * pa[i]), &mut tmp);
-        let e_bb = blurred(&plane(&|i| pb[i] * pb[i]), &mut tmp);
-        let e_ab = blurred(&plane(&|i| pa[i] * pb[i]), &mut tmp);
-        let mut g_mu = vec![zero; n];
-        let mut g_aa = vec![zero; n];
-        let mut g_ab = vec![zero; n];
-        for i in 0..n {
-            let (ma, mb) = (mu_a[i], mu_b[i]);
-            let saa = e_aa[i] - ma * ma;
-            let sbb = e_bb[i] - mb * mb;
-            let sab = e_ab[i] - ma * mb;
-            let a1 = two * ma * mb + c1;
-            let a2 = two * sab + c2;
-            let b1 = ma * ma + mb * mb + c1;
-            let b2 = saa + sbb + c2;
-            let s = a1 * a2 / (b1 * b2);
-            total += s;
-            let ds_mu = two * mb * a2 / (b1 * b2) - two * ma * s / b1;
-            let ds_saa = -s / b2;
-            let ds_sab = two * a1 / (b1 * b2);
-            g_mu[i] = (ds_mu - two * ma * ds_saa - mb * ds_sab) * inv;
-            g_aa[i] = ds_saa * inv;
-            g_ab[i] = ds_sab * inv;
-        }
-        let b_mu = blurred(&g_mu, &mut tmp);
-        let b_aa = blurred(&g_aa, &mut tmp);
-        let b_ab = blurred(&g_ab, &mut tmp);
-        for i in 0..n {
-            grad[i][c] = b_mu[i] + two * pa[i] * b_aa[i] + pb[i] * b_ab[i];
+    for (c, (t, g)) in per_channel.iter().enumerate() {
+        total += *t;
+        for (out, gv) in grad.iter_mut().zip(g) {
+            out[c] = *gv;
         }
     }
     Ok((total * inv, grad))
@@ -210,6 +218,24 @@ mod tests {
                 g[i][c]
             );
         }
+    }
+
+    #[test]
+    fn ssim_does_not_depend_on_the_thread_count() {
+        let (a, b) = images();
+        let a: Vec<[f32; 3]> = a.iter().map(|p| p.map(|x| x as f32)).collect();
+        let b: Vec<[f32; 3]> = b.iter().map(|p| p.map(|x| x as f32)).collect();
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| ssim(&a, &b, 9, 7).unwrap())
+        };
+        let (s1, g1) = run(1);
+        let (s3, g3) = run(3);
+        assert_eq!(s1.to_bits(), s3.to_bits());
+        assert!(g1.iter().zip(&g3).all(|(x, y)| x == y));
     }
 
     #[test]
