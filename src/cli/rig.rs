@@ -35,6 +35,9 @@ pub struct Args {
     /// Pivot refinement rounds (0: keep the medial pivots).
     #[arg(long, default_value_t = 3)]
     pub refine_rounds: usize,
+    /// Rounds of bone splits where the fit is worst (joints the skeleton missed; 0: none).
+    #[arg(long, default_value_t = 3)]
+    pub split_rounds: usize,
     /// Outer iterations of the warm refit after each pivot refinement and merge round.
     #[arg(long, default_value_t = 3)]
     pub refine_iters: usize,
@@ -82,6 +85,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     o.fit.extra_candidates = a.extra_candidates;
     o.refine_rounds = a.refine_rounds;
+    o.split_rounds = a.split_rounds;
     o.refine_iters = a.refine_iters;
     anyhow::ensure!(
         a.merge_rel.is_finite() && a.merge_rel >= 0.0,

@@ -3,8 +3,9 @@
 //!
 //! `rig_motion` runs the whole chain on any deforming capture: template frame -> medial
 //! candidate nodes (`candidates`, or the caller's nodes) -> RigGS skeleton (`skeleton`) ->
-//! alternating pose / weight fit (`fit`) -> merge of bones without relative motion
-//! (`merge`) -> final fit -> poses for the held-out frames.
+//! alternating pose / weight fit (`fit`) with pivots refined from the motion -> splits of
+//! the worst-fitting bones (`split`: joints the medial skeleton missed) -> merge of bones
+//! without relative motion (`merge`) -> final fit -> poses for the held-out frames.
 
 pub mod candidates;
 pub mod fit;
@@ -15,6 +16,7 @@ pub mod metrics;
 mod model;
 pub mod plot;
 pub mod skeleton;
+pub mod split;
 
 pub use model::{Rig, RIG_JSON};
 
@@ -53,6 +55,10 @@ pub struct RigOptions {
     pub merge_rounds: usize,
     /// Pivot refinement rounds (each kept only when it lowers the error).
     pub refine_rounds: usize,
+    /// Rounds of bone splits (the worst-fitting bones get a joint halfway; 0: none).
+    pub split_rounds: usize,
+    /// A split is kept when it lowers the fitting RMSE by at least this fraction.
+    pub split_gain: f64,
     /// Outer iterations of the warm refit after each refinement round and after merging.
     pub refine_iters: usize,
     /// Leave every n-th frame out of the fit to measure interpolation error (0: none).
@@ -72,6 +78,8 @@ impl Default for RigOptions {
             merge_rounds: 3,
             refine_joints: true,
             refine_rounds: 3,
+            split_rounds: 3,
+            split_gain: 0.03,
             refine_iters: 2,
             holdout_every: 5,
             motion_labels: false,
@@ -259,6 +267,9 @@ pub fn rig_motion(
             }
             (bones, st, err) = (refined, s2, e2);
         }
+    }
+    if o.split_rounds > 0 && bones.len() > 1 {
+        (bones, st, err) = split_rounds(bones, st, err, &sub.rest, &targets, o, scale);
     }
     step("fit", &mut lap);
     // Greedy merging: the structurally allowed merge that raises the error least, while the
@@ -518,6 +529,76 @@ impl Subset {
                 .collect(),
         }
     }
+}
+
+/// Outer iterations of each warm refit in a split trial.
+const SPLIT_ITERS: usize = 3;
+
+/// Pivot refinements (each followed by a warm refit) in a split trial.
+const SPLIT_REFINES: usize = 2;
+
+/// Bones split together in one round (the worst-fitting ones); splits that turn out
+/// useless are merged away again by the merge rounds that follow.
+const SPLIT_BATCH: usize = 3;
+
+/// Splits the worst-fitting bones at their midpoints, `SPLIT_BATCH` per round; each round
+/// is refitted, its pivots refined from the motion, and kept only when the error falls by
+/// `split_gain`. A batched trial costs what a single split's does (CesiumMan: three
+/// rounds of three 0.141 % in 10 s, eight single splits 0.130 % in 16 s).
+fn split_rounds(
+    mut bones: Bones,
+    mut st: fit::Fit,
+    mut err: f64,
+    x0: &[DVec3],
+    targets: &[&[[f32; 3]]],
+    o: &RigOptions,
+    scale: f64,
+) -> (Bones, fit::Fit, f64) {
+    // A bone needs some elements of its own to be worth splitting.
+    let min_elements = (x0.len() / 100).max(4);
+    let mut tried = vec![false; bones.len()];
+    for _ in 0..o.split_rounds {
+        let ee = fit::element_errors(&bones, &st.rest, &st.w, targets, &st.poses);
+        let per = split::bone_errors(&ee, &st, bones.len());
+        let mut order: Vec<usize> = (0..bones.len())
+            .filter(|&j| !tried[j] && bones.parents[j].is_some() && per[j].1 >= min_elements)
+            .collect();
+        order.sort_by(|&a, &b| per[b].0.total_cmp(&per[a].0));
+        order.truncate(SPLIT_BATCH);
+        if order.is_empty() {
+            break;
+        }
+        // Highest index first: a split shifts only the bones after it.
+        order.sort_unstable_by(|a, b| b.cmp(a));
+        let mut nb = bones.clone();
+        let mut s2 = st.clone();
+        let mut done = Vec::new();
+        for &j in &order {
+            tried[j] = true;
+            if let Some((b2, f2)) = split::split(&nb, &s2, j, 0.5) {
+                (nb, s2) = (b2, f2);
+                done.push(j);
+            }
+        }
+        if done.is_empty() {
+            continue;
+        }
+        let mut s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s2, SPLIT_ITERS);
+        let mut refined = nb;
+        for _ in 0..SPLIT_REFINES {
+            refined = fit::refine_joints(&refined, &s3.rest, &s3.w, targets);
+            s3 = fit::fit_warm(&refined, x0, targets, &o.fit, scale, s3, SPLIT_ITERS);
+        }
+        let e3 = s3.rmse(&refined, targets);
+        if e3 < err * (1.0 - o.split_gain) {
+            for &j in &done {
+                tried.insert(j, false);
+                tried[j + 1] = false;
+            }
+            (bones, st, err) = (refined, s3, e3);
+        }
+    }
+    (bones, st, err)
 }
 
 /// Carries poses over a merge: world transforms of the kept bones stay, locals are re-derived.

@@ -599,3 +599,29 @@ fn continuity_pass_undoes_spins_the_data_leaves_free() {
         .fold(0.0, f64::max);
     assert!(max_step < 0.5, "bone 1 keys step {max_step} rad");
 }
+
+#[test]
+fn a_missed_hinge_is_found_by_splitting_the_bone() {
+    // The tube bends at x = 1, but the skeleton has one straight bone from 0 to 2.4: the
+    // split puts a joint halfway (1.2) and the pivot refinement moves it onto the hinge.
+    let (_, pts, _, seq) = hinge_frames(0.9);
+    let b = Bones {
+        parents: vec![None, Some(0)],
+        joints: vec![DVec3::ZERO, DVec3::X * 2.4],
+    };
+    let targets = frames_of(&seq);
+    let o = super::RigOptions {
+        split_rounds: 1,
+        ..Default::default()
+    };
+    let st = fit::fit(&b, &pts, &targets, &o.fit, 2.0);
+    let err = st.rmse(&b, &targets);
+    let (nb, _, e2) = super::split_rounds(b, st, err, &pts, &targets, &o, 2.0);
+    assert_eq!(nb.len(), 3);
+    assert!(e2 < 0.25 * err, "rmse {err} -> {e2}");
+    assert!(
+        nb.joints.iter().any(|j| (*j - DVec3::X).length() < 0.02),
+        "joints {:?}",
+        nb.joints
+    );
+}
