@@ -69,8 +69,9 @@ def main(folders: list[str]) -> int:
             f"{f}: glTF {g['errors']} errors, {g['warnings']} warnings ({g.get('ignored', 0)} splat attributes set aside); "
             f"USD {len(u['errors'])} errors, {u['skinned_prims']} skinned prims {'OK' if ok else 'FAILED'}"
         )
-        for m in (g.get("messages") or [])[:5] + u["errors"][:5]:
-            print(f"    {m}")
+        if not ok:
+            for m in [m for m in g.get("messages") or [] if m.get("severity", 0) <= 1][:5] + u["errors"][:5]:
+                print(f"    {m}")
     return 1 if bad else 0
 
 

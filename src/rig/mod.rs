@@ -79,7 +79,7 @@ impl Default for RigOptions {
             refine_joints: true,
             refine_rounds: 3,
             split_rounds: 3,
-            split_gain: 0.03,
+            split_gain: 0.1,
             refine_iters: 2,
             holdout_every: 5,
             motion_labels: false,
