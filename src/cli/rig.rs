@@ -139,6 +139,9 @@ pub struct BenchArgs {
     /// Solver efforts (outer iterations) to sweep.
     #[arg(long, value_delimiter = ',', default_values_t = vec![1, 4])]
     pub iters: Vec<usize>,
+    /// Rounds of bone splits (as `riggs rig --split-rounds`).
+    #[arg(long, default_value_t = 3)]
+    pub split_rounds: usize,
     /// Also rig the shared glTF assets (CesiumMan, RiggedFigure) when ../shared is present.
     #[arg(long, default_value_t = true)]
     pub assets: bool,
@@ -224,6 +227,7 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
      -> anyhow::Result<()> {
         let mut o = RigOptions::default();
         o.fit.iters = iters;
+        o.split_rounds = a.split_rounds;
         let r = rig_motion(seq, None, None, None, &o)?;
         let m = &r.metrics;
         let work = (seq.n * seq.frames()) as f64;
