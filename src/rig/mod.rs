@@ -544,7 +544,7 @@ const SPLIT_BATCH: usize = 3;
 /// Splits the worst-fitting bones at their midpoints, `SPLIT_BATCH` per round; each round
 /// is refitted, its pivots refined from the motion, and kept only when the error falls by
 /// `split_gain`. A batched trial costs what a single split's does (CesiumMan: three
-/// rounds of three 0.141 % in 10 s, eight single splits 0.130 % in 16 s).
+/// rounds of three 0.141 % in 9 s, eight single splits 0.130 % in 15 s).
 fn split_rounds(
     mut bones: Bones,
     mut st: fit::Fit,

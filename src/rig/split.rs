@@ -12,13 +12,13 @@ use glam::{DQuat, DVec3};
 /// parent; the old bone now hangs from `m`. Elements of the old bone whose projection on
 /// the segment falls before `t` go to the new upper bone. Poses carry over exactly: the
 /// upper bone takes the old local rotation, the lower one starts at identity. `None` for a
-/// root or a zero-length bone.
+/// root, a zero-length bone or `t` outside (0, 1).
 pub fn split(b: &Bones, st: &Fit, j: usize, t: f64) -> Option<(Bones, Fit)> {
     let p = b.parents.get(j).copied().flatten()?;
     let (a, e) = b.segment(j);
     let d = e - a;
     let len2 = d.length_squared();
-    if !(len2 > 0.0) || !(0.0..1.0).contains(&t) {
+    if !(len2 > 0.0 && t > 0.0 && t < 1.0) {
         return None;
     }
     let up = |k: usize| if k >= j { k + 1 } else { k };
