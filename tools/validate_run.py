@@ -25,14 +25,22 @@ def gltf_report(glb: Path) -> dict:
     return json.loads(proc.stdout)
 
 
-def usd_report(usda: Path) -> dict:
-    """UsdValidation errors, and whether UsdSkel can skin every skinned mesh at the first key."""
-    from pxr import Usd, UsdSkel, UsdValidation, Vt
+def usd_errors(usda: Path) -> list[str]:
+    """UsdValidation errors on the stage (warnings are allowed)."""
+    from pxr import Usd, UsdValidation
 
     stage = Usd.Stage.Open(str(usda))
     reg = UsdValidation.ValidationRegistry()
     ctx = UsdValidation.ValidationContext(reg.GetOrLoadAllValidators())
-    errors = [f"{e.GetName()}: {e.GetMessage()}" for e in ctx.Validate(stage) if e.GetType() == UsdValidation.ValidationErrorType.Error]
+    return [f"{e.GetName()}: {e.GetMessage()}" for e in ctx.Validate(stage) if e.GetType() == UsdValidation.ValidationErrorType.Error]
+
+
+def usd_report(usda: Path) -> dict:
+    """UsdValidation errors, and whether UsdSkel can skin every skinned mesh at the first key."""
+    from pxr import Usd, UsdSkel, Vt
+
+    errors = usd_errors(usda)
+    stage = Usd.Stage.Open(str(usda))
     cache = UsdSkel.Cache()
     skinned = 0
     for prim in stage.Traverse():

@@ -557,9 +557,13 @@ fn split_rounds(
     // A bone needs some elements of its own to be worth splitting.
     let min_elements = (x0.len() / 100).max(4);
     let mut tried = vec![false; bones.len()];
+    // Per-bone errors of the current fit; recomputed only when a round was kept.
+    let mut per: Vec<(f64, usize)> = Vec::new();
     for _ in 0..o.split_rounds {
-        let ee = fit::element_errors(&bones, &st.rest, &st.w, targets, &st.poses);
-        let per = split::bone_errors(&ee, &st, bones.len());
+        if per.is_empty() {
+            let ee = fit::element_errors(&bones, &st.rest, &st.w, targets, &st.poses);
+            per = split::bone_errors(&ee, &st, bones.len());
+        }
         let mut order: Vec<usize> = (0..bones.len())
             .filter(|&j| !tried[j] && bones.parents[j].is_some() && per[j].1 >= min_elements)
             .collect();
@@ -596,6 +600,7 @@ fn split_rounds(
                 tried[j + 1] = false;
             }
             (bones, st, err) = (refined, s3, e3);
+            per.clear();
         }
     }
     (bones, st, err)

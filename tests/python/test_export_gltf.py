@@ -8,12 +8,16 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import TOOLS_DIR, run_riggs, three_skin
+
+sys.path.insert(0, str(TOOLS_DIR))
+from validate_run import usd_errors  # noqa: E402  (tools/ is not a package)
 
 ASSETS = ["CesiumMan.glb", "RiggedFigure.glb", "RiggedSimple.glb", "SimpleSkin.gltf"]
 
@@ -71,18 +75,6 @@ def usd_skinned_points(usda: Path, times_s) -> np.ndarray:
         assert ok, "ComputeSkinnedPoints failed"
         out.append(np.asarray(arr, dtype=np.float64))
     return np.stack(out)
-
-
-def usd_errors(usda: Path) -> list[str]:
-    """UsdValidation errors on the stage (warnings are allowed)."""
-    from pxr import Usd, UsdValidation
-
-    stage = Usd.Stage.Open(str(usda))
-    reg = UsdValidation.ValidationRegistry()
-    validators = reg.GetOrLoadAllValidators()
-    ctx = UsdValidation.ValidationContext(validators)
-    errors = ctx.Validate(stage)
-    return [f"{e.GetName()}: {e.GetMessage()}" for e in errors if e.GetType() == UsdValidation.ValidationErrorType.Error]
 
 
 def diagonal(points: np.ndarray) -> float:
