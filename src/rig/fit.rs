@@ -453,7 +453,7 @@ impl<'a> Problem<'a> {
                 }
             }
         }
-        self.gauss_newton(target, &mut g, &mut pred, gn_iters);
+        self.gauss_newton(target, &mut g, &mut pred, gn_iters, prior_local, smooth);
         pose_from_globals(b, &g)
     }
 
@@ -596,19 +596,74 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// Levenberg-Marquardt iterations on all rotations of the frame together.
+    /// World-frame rotation vectors from each bone's wanted rotation (its parent's world
+    /// rotation times its prior local rotation; the prior itself at a root) to its current one.
+    fn prior_residuals(&self, g: &[Rigid], prior_local: &[DQuat]) -> Vec<DVec3> {
+        let b = self.bones;
+        (0..b.len())
+            .map(|j| {
+                let want = match b.parents[j] {
+                    Some(p) => g[p].r * prior_local[j],
+                    None => prior_local[j],
+                };
+                let mut e = (g[j].r * want.inverse()).normalize();
+                if e.w < 0.0 {
+                    e = -e;
+                }
+                e.to_scaled_axis()
+            })
+            .collect()
+    }
+
+    /// Levenberg-Marquardt iterations on all rotations of the frame together, minimising
+    /// the squared error plus `mu_j |rotation vector from bone j's prior|^2`, with mu_j
+    /// `smooth` times the bone's data spread (the weight the sweeps give the prior: both
+    /// minimise one objective). Without the prior
+    /// the steps wander along directions the data barely sees (the twist of a thin limb),
+    /// and the keys spun between frames.
     fn gauss_newton(
         &self,
         target: &[[f32; 3]],
         g: &mut Vec<Rigid>,
         pred: &mut Vec<DVec3>,
         iters: usize,
+        prior_local: &[DQuat],
+        smooth: f64,
     ) {
-        let np = 3 * self.bones.len() + 3;
+        let nb = self.bones.len();
+        let np = 3 * nb + 3;
+        let use_prior = smooth > 0.0 && prior_local.len() == nb;
+        let mut mu = vec![0.0; nb];
+        let prior_cost = |g: &[Rigid], mu: &[f64]| -> f64 {
+            if !use_prior {
+                return 0.0;
+            }
+            self.prior_residuals(g, prior_local)
+                .iter()
+                .zip(mu)
+                .map(|(r, m)| m * r.length_squared())
+                .sum()
+        };
         let mut err = Self::sse(pred, target);
         let mut lambda = 1e-6;
-        for _ in 0..iters {
-            let (jtj, jte) = self.normal_equations(target, g, pred);
+        for it in 0..iters {
+            let (mut jtj, mut jte) = self.normal_equations(target, g, pred);
+            if use_prior {
+                if it == 0 {
+                    // Fixed over the iterations, so that the objective does not change.
+                    for (j, m) in mu.iter_mut().enumerate() {
+                        let tr: f64 = (0..3).map(|r| jtj[(3 * j + r) * np + 3 * j + r]).sum();
+                        *m = smooth * 0.5 * tr;
+                    }
+                    err += prior_cost(g, &mu);
+                }
+                for (j, r) in self.prior_residuals(g, prior_local).iter().enumerate() {
+                    for a in 0..3 {
+                        jtj[(3 * j + a) * np + 3 * j + a] += mu[j];
+                        jte[3 * j + a] += mu[j] * r[a];
+                    }
+                }
+            }
             let mut accepted = false;
             for _ in 0..6 {
                 let mut a = jtj.clone();
@@ -627,7 +682,7 @@ impl<'a> Problem<'a> {
                 let mut g2 = g.clone();
                 self.apply_step(&mut g2, &step);
                 let p2 = self.predict(&g2);
-                let e2 = Self::sse(&p2, target);
+                let e2 = Self::sse(&p2, target) + prior_cost(&g2, &mu);
                 if e2 < err {
                     let gain = err - e2;
                     *g = g2;

@@ -225,8 +225,11 @@ fn sixty_joint_chain_error_does_not_grow_along_the_chain() {
         rms(first),
         rms(last)
     );
+    // Six frames per period put each frame far from its neighbours' mean, which the
+    // temporal prior pulls toward: the near-root bones (largest spread, so the strongest
+    // prior) carry that bias, 6.2e-3 of a 6-long chain (4.2e-4 without the prior).
     assert!(
-        rms(first) < 1e-3 && rms(last) < 1e-3,
+        rms(first) < 1e-2 && rms(last) < 1e-3,
         "first {} last {}",
         rms(first),
         rms(last)
@@ -249,7 +252,14 @@ fn scene_scale_does_not_change_the_relative_error_or_the_joints() {
     let base = super::rig_motion(&seq, None, None, None, &o).unwrap();
     for s in [1e-3f32, 1e4] {
         let r = super::rig_motion(&scaled(&seq, s), None, None, None, &o).unwrap();
-        assert_eq!(r.metrics.joints, base.metrics.joints, "scale {s}");
+        // f32 rounding already changes the candidate skeleton (41-48 joints before
+        // merging), so a merge on the edge of the tolerance may go either way.
+        assert!(
+            r.metrics.joints.abs_diff(base.metrics.joints) <= 1,
+            "scale {s}: {} joints vs {}",
+            r.metrics.joints,
+            base.metrics.joints
+        );
         // f32 input rounding differs with the scale, so the fits agree to a tolerance.
         assert!(
             (r.metrics.rmse_pct - base.metrics.rmse_pct).abs() < 0.05 + 0.1 * base.metrics.rmse_pct,
@@ -623,5 +633,35 @@ fn a_missed_hinge_is_found_by_splitting_the_bone() {
         nb.joints.iter().any(|j| (*j - DVec3::X).length() < 0.02),
         "joints {:?}",
         nb.joints
+    );
+}
+
+#[test]
+fn levenberg_marquardt_keeps_an_unseen_twist_at_its_temporal_prior() {
+    // The distal bone's elements lie on its axis, so its twist leaves them in place: only
+    // the smoothness prior decides it. Started 1 rad away, the LM iterations alone (no
+    // closed-form sweeps) must bring it back to the prior, and leave it without one.
+    let (b, mut pts, bone) = tube(2, 1.0, 0.15, 8, 12);
+    for (p, &j) in pts.iter_mut().zip(&bone) {
+        if j == 2 {
+            (p.y, p.z) = (0.0, 0.0);
+        }
+    }
+    let w = hard_weights(&bone);
+    let pb = fit::Problem::new(&b, &pts, &w);
+    let target: Vec<[f32; 3]> = pts.iter().map(|p| p.as_vec3().to_array()).collect();
+    let mut init = Pose::identity(b.len());
+    init.local[2] = DQuat::from_axis_angle(DVec3::X, 1.0);
+    let prior = vec![DQuat::IDENTITY; b.len()];
+    let fitted = pb.fit_frame(&target, &init, &prior, 1e-4, 0, 5);
+    let twist = fitted.local[2].angle_between(DQuat::IDENTITY);
+    assert!(twist < 0.05, "twist {twist} rad after LM with the prior");
+    let e = fit::rmse(&b, &pts, &w, &[&target[..]], std::slice::from_ref(&fitted));
+    assert!(e < 1e-6, "rmse {e}");
+    let free = pb.fit_frame(&target, &init, &prior, 0.0, 0, 5);
+    let twist = free.local[2].angle_between(DQuat::IDENTITY);
+    assert!(
+        (twist - 1.0).abs() < 1e-3,
+        "twist {twist} rad without a prior"
     );
 }
