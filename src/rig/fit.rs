@@ -618,9 +618,8 @@ impl<'a> Problem<'a> {
     /// Levenberg-Marquardt iterations on all rotations of the frame together, minimising
     /// the squared error plus `mu_j |rotation vector from bone j's prior|^2`, with mu_j
     /// `smooth` times the bone's data spread (the weight the sweeps give the prior: both
-    /// minimise one objective). Without the prior
-    /// the steps wander along directions the data barely sees (the twist of a thin limb),
-    /// and the keys spun between frames.
+    /// minimise one objective). Without the prior the steps wander along directions the
+    /// data barely sees (the twist of a thin limb), and the keys spun between frames.
     fn gauss_newton(
         &self,
         target: &[[f32; 3]],
