@@ -142,8 +142,9 @@ pub struct BenchArgs {
     /// Rounds of bone splits (as `riggs rig --split-rounds`).
     #[arg(long, default_value_t = 3)]
     pub split_rounds: usize,
-    /// Also rig the shared glTF assets (CesiumMan, RiggedFigure) when ../shared is present.
-    #[arg(long, default_value_t = true)]
+    /// Also rig the shared glTF assets (CesiumMan, RiggedFigure) when ../shared is present
+    /// (`--assets false` skips them).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set, num_args = 0..=1, default_missing_value = "true")]
     pub assets: bool,
     /// Where to write the plot of seconds against elements x frames.
     #[arg(long, default_value = "bench-rig.png")]

@@ -665,3 +665,68 @@ fn levenberg_marquardt_keeps_an_unseen_twist_at_its_temporal_prior() {
         "twist {twist} rad without a prior"
     );
 }
+
+#[test]
+fn first_fit_follows_a_curling_chain_without_flipping_between_frames() {
+    // Two arms hang from a bare root (no elements of its own, zero length) and curl up
+    // until the body nearly closes into a ring. The root's rotation is then a pure gauge
+    // (its children can undo it), and fitted frame by frame from the rest pose its block
+    // sweep takes the best rigid fit of a ring-like shape, which is ambiguous.
+    let (len, segs) = (0.25, 4usize);
+    let mut joints = vec![DVec3::ZERO];
+    let mut parents = vec![None];
+    for side in [1.0, -1.0] {
+        for s in 0..segs {
+            parents.push(Some(if s == 0 { 0 } else { joints.len() - 1 }));
+            joints.push(DVec3::X * side * len * (s + 1) as f64);
+        }
+    }
+    let b = Bones { parents, joints };
+    let (mut pts, mut bone) = (Vec::new(), Vec::new());
+    for j in 1..b.len() {
+        let (a, e) = b.segment(j);
+        for r in 0..3 {
+            let c = a.lerp(e, (r as f64 + 0.5) / 3.0);
+            for k in 0..8 {
+                let phi = k as f64 / 8.0 * std::f64::consts::TAU;
+                pts.push(c + DVec3::new(0.0, 0.06 * phi.cos(), 0.06 * phi.sin()));
+                bone.push(j);
+            }
+        }
+    }
+    let t = 24;
+    let poses: Vec<Pose> = (0..t)
+        .map(|f| {
+            let a = 0.1 + 0.6 * f as f64 / (t - 1) as f64;
+            Pose {
+                local: (0..b.len())
+                    .map(|j| match j {
+                        0 => DQuat::from_rotation_x(0.3 * f as f64),
+                        j if j <= segs => DQuat::from_rotation_z(a),
+                        _ => DQuat::from_rotation_z(-a),
+                    })
+                    .collect(),
+                tau: DVec3::ZERO,
+            }
+        })
+        .collect();
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let frames = frames_of(&seq);
+    let f = fit::fit(&b, &pts, &frames, &FitOptions::default(), 2.0);
+    let rmse = fit::rmse(&b, &f.rest, &f.w, &frames, &f.poses);
+    let step = f
+        .poses
+        .windows(2)
+        .flat_map(|p| {
+            p[0].local
+                .iter()
+                .zip(&p[1].local)
+                .map(|(a, c)| a.angle_between(*c))
+        })
+        .fold(0.0, f64::max);
+    assert!(rmse < 1e-4, "rmse {rmse}");
+    assert!(
+        step < 0.5,
+        "largest key step {step} rad (true steps at most 0.3)"
+    );
+}
