@@ -1039,75 +1039,12 @@ pub fn fit(b: &Bones, x0: &[DVec3], targets: &[&[[f32; 3]]], o: &FitOptions, dia
     if w.k != o.k {
         w = widen(&w, o.k);
     }
-    let poses = track_poses(&Problem::new(b, x0, &w), x0, targets, o);
     let start = Fit {
         w,
-        poses,
+        poses: vec![Pose::identity(b.len()); targets.len()],
         rest: x0.to_vec(),
     };
     alternate(b, x0, targets, o, diag, start, o.iters, &cand)
-}
-
-/// A fit from the rest pose replaces the tracked one when its error is below this fraction.
-const TRACK_MARGIN: f64 = 0.99;
-
-/// First poses, tracked: the frame nearest the rest shape is fitted from the rest pose and
-/// every other frame from its already fitted neighbour toward that frame (both directions
-/// at once). Fitting every frame from the rest pose instead lets the block sweeps settle
-/// in a different basin frame by frame (a near-symmetric subtree's best rigid fit flips),
-/// and the keys then jump between frames although each frame fits.
-fn track_poses(pb: &Problem, x0: &[DVec3], targets: &[&[[f32; 3]]], o: &FitOptions) -> Vec<Pose> {
-    let t = targets.len();
-    let nb = pb.bones.len();
-    let dist = |f: usize| -> f64 {
-        targets[f]
-            .iter()
-            .zip(x0)
-            .map(|(p, x)| (v(*p) - *x).length_squared())
-            .sum()
-    };
-    let Some(t0) = (0..t).min_by(|&a, &b| dist(a).total_cmp(&dist(b))) else {
-        return Vec::new();
-    };
-    // The fits from the rest pose (the fallback) run in parallel over all frames.
-    let id = Pose::identity(nb);
-    let fresh: Vec<Pose> = targets
-        .par_iter()
-        .map(|tgt| pb.fit_frame(tgt, &id, &id.local, o.smooth, o.sweeps, o.gn_iters))
-        .collect();
-    let sse = |p: &Pose, f: usize| Problem::sse(&pb.predict(&globals(pb.bones, p)), targets[f]);
-    let first = fresh[t0].clone();
-    let run = |order: Vec<usize>| -> Vec<Pose> {
-        let mut prev = first.clone();
-        order
-            .into_iter()
-            .map(|f| {
-                let tracked = pb.fit_frame(
-                    targets[f],
-                    &prev,
-                    &prev.local,
-                    o.smooth,
-                    o.sweeps,
-                    o.gn_iters,
-                );
-                prev = if sse(&fresh[f], f) < TRACK_MARGIN * sse(&tracked, f) {
-                    fresh[f].clone()
-                } else {
-                    tracked
-                };
-                prev.clone()
-            })
-            .collect()
-    };
-    let (fwd, bwd) = rayon::join(
-        || run((t0 + 1..t).collect()),
-        || run((0..t0).rev().collect()),
-    );
-    let mut poses: Vec<Pose> = bwd.into_iter().rev().collect();
-    poses.push(first);
-    poses.extend(fwd);
-    hemisphere_continuity(&mut poses);
-    poses
 }
 
 /// Continues an alternating fit (for example after the skeleton's pivots moved or bones

@@ -299,18 +299,8 @@ pub fn rig_motion(
                 continue;
             }
             // Carried-over poses overstate the cost of a merge; a short refit decides.
-            let mut s3 = fit::fit_warm(&nb, &sub.rest, &targets, &o.fit, scale, s2, 1);
-            let mut e3 = s3.rmse(&nb, &targets);
-            // A refit ending just above the limit is still converging: a merge decided
-            // there flips with the smallest change of input, so it gets more iterations.
-            for _ in 0..MERGE_EXTRA_REFITS {
-                if e3 <= limit || e3 > MERGE_NEAR * limit {
-                    break;
-                }
-                s3 = fit::fit_warm(&nb, &sub.rest, &targets, &o.fit, scale, s3, 1);
-                e3 = s3.rmse(&nb, &targets);
-            }
-            if e3 > limit {
+            let s3 = fit::fit_warm(&nb, &sub.rest, &targets, &o.fit, scale, s2, 1);
+            if s3.rmse(&nb, &targets) > limit {
                 break;
             }
             (bones, st) = (nb, s3);
@@ -615,11 +605,6 @@ fn split_rounds(
     }
     (bones, st, err)
 }
-
-/// Extra one-iteration refits a merge gets when its refit error is near the limit.
-const MERGE_EXTRA_REFITS: usize = 3;
-/// "Near": within this factor of the merge limit.
-const MERGE_NEAR: f64 = 2.0;
 
 /// Carries poses over a merge: world transforms of the kept bones stay, locals are re-derived.
 fn remap_poses(old: &Bones, new: &Bones, map: &[usize], gone: usize, poses: &[Pose]) -> Vec<Pose> {
