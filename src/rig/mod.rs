@@ -272,53 +272,7 @@ pub fn rig_motion(
         (bones, st, err) = split_rounds(bones, st, err, &sub.rest, &targets, o, scale);
     }
     step("fit", &mut lap);
-    // Greedy merging: the structurally allowed merge that raises the error least, while the
-    // error stays within the tolerance of the unmerged fit.
-    let limit = err * (1.0 + o.merge_rel) + o.merge_tol * scale;
-    // Rounds of merges, each followed by a warm refit: the refit re-solves bones whose
-    // rotation drifted where their support is small, which opens further merges.
-    for _ in 0..o.merge_rounds.max(1) {
-        let mut merged = false;
-        loop {
-            let best = (0..bones.len())
-                .into_par_iter()
-                .flat_map_iter(|j| merge::merges_at(&bones, j))
-                .map(|(nb, map, gone)| {
-                    let s2 = fit::Fit {
-                        poses: remap_poses(&bones, &nb, &map, gone, &st.poses),
-                        w: merge::remap_weights(&st.w, &map),
-                        rest: st.rest.clone(),
-                    };
-                    (s2.rmse(&nb, &targets), nb, s2)
-                })
-                .min_by(|a, b| a.0.total_cmp(&b.0));
-            let Some((e, nb, s2)) = best else { break };
-            if e <= limit {
-                (bones, st) = (nb, s2);
-                merged = true;
-                continue;
-            }
-            // Carried-over poses overstate the cost of a merge; a short refit decides.
-            let s3 = fit::fit_warm(&nb, &sub.rest, &targets, &o.fit, scale, s2, 1);
-            if s3.rmse(&nb, &targets) > limit {
-                break;
-            }
-            (bones, st) = (nb, s3);
-            merged = true;
-        }
-        if !merged {
-            break;
-        }
-        st = fit::fit_warm(
-            &bones,
-            &sub.rest,
-            &targets,
-            &o.fit,
-            scale,
-            st,
-            o.refine_iters,
-        );
-    }
+    (bones, st) = merge_rounds(bones, st, err, &sub.rest, &targets, o, scale);
     let mut poses = st.poses;
     fit::canonical_gauge(&bones, &st.w, &mut poses);
     {
@@ -604,6 +558,70 @@ fn split_rounds(
         }
     }
     (bones, st, err)
+}
+
+/// Greedy merging: the structurally allowed merge that raises the error least, while the
+/// error stays within the tolerance of the unmerged fit `err`; then a warm refit, in rounds.
+fn merge_rounds(
+    mut bones: Bones,
+    mut st: fit::Fit,
+    err: f64,
+    x0: &[DVec3],
+    targets: &[&[[f32; 3]]],
+    o: &RigOptions,
+    scale: f64,
+) -> (Bones, fit::Fit) {
+    let limit = err * (1.0 + o.merge_rel) + o.merge_tol * scale;
+    // Rounds of merges, each followed by a warm refit: the refit re-solves bones whose
+    // rotation drifted where their support is small, which opens further merges.
+    for _ in 0..o.merge_rounds.max(1) {
+        let mut merged = false;
+        loop {
+            let best = (0..bones.len())
+                .into_par_iter()
+                .flat_map_iter(|j| merge::merges_at(&bones, j))
+                .map(|(nb, map, gone)| {
+                    let s2 = fit::Fit {
+                        poses: remap_poses(&bones, &nb, &map, gone, &st.poses),
+                        w: merge::remap_weights(&st.w, &map),
+                        rest: st.rest.clone(),
+                    };
+                    (s2.rmse(&nb, targets), nb, s2)
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let Some((e, nb, s2)) = best else { break };
+            if e <= limit {
+                (bones, st) = (nb, s2);
+                merged = true;
+                continue;
+            }
+            // Carried-over poses overstate the cost of a merge; a short refit decides.
+            let s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s2, 1);
+            if s3.rmse(&nb, targets) <= limit {
+                (bones, st) = (nb, s3);
+                merged = true;
+                continue;
+            }
+            if !o.refine_joints {
+                break;
+            }
+            // The removed joint may have stood in for a misplaced pivot (a chain of bones
+            // with no elements of their own lets the next pivot slide): let the remaining
+            // pivots move to where the motion puts them before deciding.
+            let nr = fit::refine_joints(&nb, &s3.rest, &s3.w, targets);
+            let s4 = fit::fit_warm(&nr, x0, targets, &o.fit, scale, s3, 1);
+            if s4.rmse(&nr, targets) > limit {
+                break;
+            }
+            (bones, st) = (nr, s4);
+            merged = true;
+        }
+        if !merged {
+            break;
+        }
+        st = fit::fit_warm(&bones, x0, targets, &o.fit, scale, st, o.refine_iters);
+    }
+    (bones, st)
 }
 
 /// Carries poses over a merge: world transforms of the kept bones stay, locals are re-derived.

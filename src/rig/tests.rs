@@ -665,3 +665,62 @@ fn levenberg_marquardt_keeps_an_unseen_twist_at_its_temporal_prior() {
         "twist {twist} rad without a prior"
     );
 }
+
+#[test]
+fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
+    // Two segments hinged at x = 1. The candidate skeleton has the hinge as two joints, at
+    // 0.9 and 1.1, with an elementless bone between them that lets the outer pivot slide.
+    // Removing that bone leaves a pivot 0.1 off the hinge, which no refit of the poses
+    // can make up for; moving the pivot onto the hinge can.
+    let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
+    let poses: Vec<Pose> = (0..12)
+        .map(|f| {
+            let s = f as f64 / 12.0 * std::f64::consts::TAU;
+            Pose {
+                local: vec![
+                    DQuat::from_rotation_y(0.2 * s.sin()),
+                    DQuat::IDENTITY,
+                    DQuat::from_rotation_z(0.8 * s.sin()),
+                ],
+                tau: DVec3::new(0.1 * s.cos(), 0.0, 0.0),
+            }
+        })
+        .collect();
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let frames = frames_of(&seq);
+    let cand = Bones {
+        parents: vec![None, Some(0), Some(1), Some(2)],
+        joints: [0.0, 0.9, 1.1, 2.0].map(|x| DVec3::X * x).to_vec(),
+    };
+    let diag = 2.0;
+    let o = super::RigOptions::default();
+    let st = fit::fit(&cand, &pts, &frames, &o.fit, diag);
+    let err = st.rmse(&cand, &frames);
+    let (merged, sm) = super::merge_rounds(cand.clone(), st.clone(), err, &pts, &frames, &o, diag);
+    let e = sm.rmse(&merged, &frames);
+    assert!(
+        merged.len() <= 3,
+        "{} joints: {:?}",
+        merged.len(),
+        merged.joints
+    );
+    assert!(
+        e <= err * (1.0 + o.merge_rel) + o.merge_tol * diag,
+        "{e} vs {err}"
+    );
+    assert!(
+        merged
+            .joints
+            .iter()
+            .any(|j| (*j - DVec3::X).length() < 0.03),
+        "no pivot on the hinge: {:?}",
+        merged.joints
+    );
+    // Without the pivot refinement the elementless bone stays.
+    let fixed = super::RigOptions {
+        refine_joints: false,
+        ..super::RigOptions::default()
+    };
+    let (kept, _) = super::merge_rounds(cand, st, err, &pts, &frames, &fixed, diag);
+    assert!(kept.len() >= 3, "{} joints without refinement", kept.len());
+}
