@@ -7,8 +7,8 @@
 //! (the parent joint goes, the bone now pivots at the grandparent); a root with a single
 //! child hands the root role to that child. Which merges to make is decided by the caller
 //! from the fitting error (`rig_motion` merges greedily while the RMSE stays within a
-//! tolerance of the unmerged fit), so bones that move with their parent plus fitting noise
-//! merge too.
+//! tolerance of the unmerged fit, refining the pivots when a short refit alone misses it),
+//! so bones that move with their parent plus fitting noise merge too.
 
 use super::fit::{Bones, Weights};
 
