@@ -609,6 +609,9 @@ fn merge_rounds(
             // with no elements of their own lets the next pivot slide): let the remaining
             // pivots move to where the motion puts them before deciding.
             let nr = fit::refine_joints(&nb, &s3.rest, &s3.w, targets);
+            if nr.joints == nb.joints {
+                break; // nothing moved: the refit would repeat the one above
+            }
             let s4 = fit::fit_warm(&nr, x0, targets, &o.fit, scale, s3, 1);
             if s4.rmse(&nr, targets) > limit {
                 break;

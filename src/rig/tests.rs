@@ -698,8 +698,9 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     let err = st.rmse(&cand, &frames);
     let (merged, sm) = super::merge_rounds(cand.clone(), st.clone(), err, &pts, &frames, &o, diag);
     let e = sm.rmse(&merged, &frames);
+    // The elementless root hands over to its only child either way; the hinge is the test.
     assert!(
-        merged.len() <= 3,
+        merged.len() <= 2,
         "{} joints: {:?}",
         merged.len(),
         merged.joints
