@@ -22,7 +22,7 @@
 
 use super::math::{
     chordal_mean, fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp,
-    solve_dense, sym_eigen3, v, Rigid,
+    solve_spd, sym_eigen3, v, Rigid,
 };
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
@@ -299,6 +299,18 @@ pub struct Problem<'a> {
     sub_bones: Vec<Vec<usize>>,
     /// Elements with any weight in each subtree.
     sub_elems: Vec<Vec<u32>>,
+    /// Each bone and its ancestors, bone first.
+    anc: Vec<Vec<usize>>,
+    /// Per element, the deepest bone whose subtree holds all its influences (`u32::MAX`
+    /// when it has none): the bone and its ancestors see the element's whole prediction.
+    lca: Vec<u32>,
+    /// Per element, the bones below its `lca` that hold some of its influences, as
+    /// `partial[partial_at[i]..partial_at[i + 1]]`.
+    partial_at: Vec<u32>,
+    /// See `partial_at`: each bone with the position of the element's lca in its `anc`.
+    partial: Vec<(u32, u32)>,
+    /// Longest `anc`.
+    depth: usize,
 }
 
 impl<'a> Problem<'a> {
@@ -349,6 +361,38 @@ impl<'a> Problem<'a> {
                 }
             }
         }
+        let anc: Vec<Vec<usize>> = (0..n)
+            .map(|j| std::iter::successors(Some(j), |&k| bones.parents[k]).collect())
+            .collect();
+        let below = |j: usize, k: usize| tin[j] <= tin[k] && tin[k] < tout[j];
+        let mut lca = vec![u32::MAX; weights.len()];
+        let mut partial_at = Vec::with_capacity(weights.len() + 1);
+        let mut partial = Vec::new();
+        partial_at.push(0u32);
+        for (i, l) in lca.iter_mut().enumerate() {
+            let infl: Vec<usize> = (i * weights.k..(i + 1) * weights.k)
+                .filter(|&s| weights.w[s] > 0.0)
+                .map(|s| weights.bone[s] as usize)
+                .collect();
+            if let Some(&first) = infl.first() {
+                let c = anc[first]
+                    .iter()
+                    .copied()
+                    .find(|&a| infl.iter().all(|&k| below(a, k)))
+                    .unwrap_or(first);
+                *l = c as u32;
+                let start = partial.len();
+                for &k in &infl {
+                    for &a in anc[k].iter().take_while(|&&a| a != c) {
+                        if !partial[start..].iter().any(|p: &(u32, u32)| p.0 == a as u32) {
+                            let q = anc[a].iter().position(|&x| x == c).unwrap_or(0);
+                            partial.push((a as u32, q as u32));
+                        }
+                    }
+                }
+            }
+            partial_at.push(partial.len() as u32);
+        }
         Problem {
             bones,
             rest,
@@ -357,6 +401,11 @@ impl<'a> Problem<'a> {
             tout,
             sub_bones,
             sub_elems,
+            depth: anc.iter().map(Vec::len).max().unwrap_or(1),
+            anc,
+            lca,
+            partial_at,
+            partial,
         }
     }
 
@@ -475,6 +524,12 @@ impl<'a> Problem<'a> {
     /// Normal equations of the joint problem at g: unknowns are a world-frame rotation
     /// vector per bone (applied about its current pivot to its whole subtree) and the root
     /// translation. Returns (J^T J, J^T e) with e = prediction - target.
+    ///
+    /// With y_a the weighted offsets of an element's influences below bone a from a's pivot
+    /// p_a, J_a^T J_b = (y_a . y_b) I - y_b y_a^T. From an element's `lca` up, y_a = M - W p_a
+    /// (M its prediction, W its weight sum), so those blocks come from moments of M summed
+    /// over subtrees: constant work per element instead of depth squared. Only the few
+    /// `partial` bones of elements on bone boundaries are accumulated element by element.
     pub fn normal_equations(
         &self,
         target: &[[f32; 3]],
@@ -485,83 +540,145 @@ impl<'a> Problem<'a> {
         let w = self.weights;
         let nb = b.len();
         let np = 3 * nb + 3;
+        let ot = 3 * nb;
         let pivots: Vec<DVec3> = (0..nb).map(|j| g[j].apply(b.pivot(j))).collect();
-        let zero = || (vec![0.0; np * np], vec![0.0; np]);
+        // Moments are taken about a point near the object, so that M M^T does not swamp
+        // the lever arms when the object sits far from the origin.
+        let o = pivots.first().copied().unwrap_or(DVec3::ZERO);
+        let below = |j: usize, k: usize| self.tin[j] <= self.tin[k] && self.tin[k] < self.tout[j];
         let chunk = (self.rest.len() / 32).max(256); // at most ~32 partial sums held at once
         let n = self.rest.len();
         // Fixed chunks, each accumulated alone and summed in order: the fit (and the merge
         // decisions that hang on it) is bit-for-bit repeatable whatever the threads do.
-        let parts: Vec<(Vec<f64>, Vec<f64>)> = (0..n.div_ceil(chunk))
+        #[allow(clippy::type_complexity)]
+        let parts: Vec<(Vec<Moments>, Vec<(DMat3, DVec3)>, Vec<f64>, Vec<f64>)> = (0..n.div_ceil(chunk))
             .into_par_iter()
             .map(|c| {
-                let (mut jtj, mut jte) = zero();
+                let mut mom = vec![Moments::default(); nb];
+                // Per partial bone a and position q of the element's lca on a's ancestor
+                // chain: sums of M y_a^T and W y_a (the blocks of a against bones above).
+                let mut cross = vec![(DMat3::ZERO, DVec3::ZERO); nb * self.depth];
+                let (mut jtj, mut jte) = (vec![0.0; np * np], vec![0.0; np]);
+                let mut xs: Vec<(usize, f64, DVec3)> = Vec::with_capacity(w.k);
                 let mut ys: Vec<(usize, DVec3)> = Vec::new();
                 for i in c * chunk..((c + 1) * chunk).min(n) {
-                    ys.clear();
-                    for s in 0..w.k {
-                        let wv = w.w[i * w.k + s];
-                        if wv <= 0.0 {
-                            continue;
-                        }
-                        let x = g[w.bone[i * w.k + s] as usize].apply(self.rest[i]);
-                        let mut k = Some(w.bone[i * w.k + s] as usize);
-                        while let Some(a) = k {
-                            let y = (x - pivots[a]) * wv;
-                            match ys.iter_mut().find(|(bb, _)| *bb == a) {
-                                Some(e) => e.1 += y,
-                                None => ys.push((a, y)),
-                            }
-                            k = b.parents[a];
-                        }
-                    }
                     let e = pred[i] - v(target[i]);
-                    // d pred / d omega_a = -[y_a]x, d pred / d t = I, so
-                    // J_a^T J_b = (y_a . y_b) I - y_b y_a^T, J_a^T J_t = [y_a]x, J_a^T e = y_a x e.
-                    let ot = 3 * nb;
+                    // d pred / d t = I, d pred / d omega_a = -[y_a]x.
                     for r in 0..3 {
                         jte[ot + r] += e[r];
                         jtj[(ot + r) * np + ot + r] += 1.0;
                     }
+                    let top = self.lca[i];
+                    if top == u32::MAX {
+                        continue;
+                    }
+                    xs.clear();
+                    let (mut m, mut ws) = (DVec3::ZERO, 0.0);
+                    for s in 0..w.k {
+                        let wv = w.w[i * w.k + s];
+                        if wv > 0.0 {
+                            let k = w.bone[i * w.k + s] as usize;
+                            let x = g[k].apply(self.rest[i]);
+                            m += x * wv;
+                            ws += wv;
+                            xs.push((k, wv, x));
+                        }
+                    }
+                    let mc = m - o * ws;
+                    mom[top as usize].add(mc, ws, e);
+                    let part = &self.partial[self.partial_at[i] as usize..self.partial_at[i + 1] as usize];
+                    if part.is_empty() {
+                        continue;
+                    }
+                    ys.clear();
+                    for &(a, q) in part {
+                        let a = a as usize;
+                        let (mut y, mut wa) = (DVec3::ZERO, 0.0);
+                        for &(k, wv, x) in &xs {
+                            if below(a, k) {
+                                y += x * wv;
+                                wa += wv;
+                            }
+                        }
+                        let y = y - pivots[a] * wa;
+                        ys.push((a, y));
+                        let cr = &mut cross[a * self.depth + q as usize];
+                        cr.0 += outer(mc, y);
+                        cr.1 += y * ws;
+                        // Position 0 (the bone itself, never an lca) holds the sum of y_a.
+                        cross[a * self.depth].1 += y;
+                    }
                     for (x, &(a, ya)) in ys.iter().enumerate() {
-                        let oa = 3 * a;
                         let ga = ya.cross(e);
                         for r in 0..3 {
-                            jte[oa + r] += ga[r];
+                            jte[3 * a + r] += ga[r];
                         }
-                        let sk = skew(ya);
-                        for r in 0..3 {
-                            for cc in 0..3 {
-                                let m = sk.col(cc)[r];
-                                jtj[(oa + r) * np + ot + cc] += m;
-                                jtj[(ot + cc) * np + oa + r] += m;
-                            }
-                        }
-                        // Only the block row of the smaller bone index is accumulated; the
-                        // lower triangle is mirrored once at the end.
                         for &(bb, yb) in &ys[x..] {
-                            let d = ya.dot(yb);
-                            let (lo, hi, u, w2) = if a <= bb {
-                                (3 * a, 3 * bb, ya, yb)
-                            } else {
-                                (3 * bb, 3 * a, yb, ya)
-                            };
-                            // Block (lo, hi) = (u . w) I - w u^T.
-                            for r in 0..3 {
-                                let row = &mut jtj[(lo + r) * np + hi..(lo + r) * np + hi + 3];
-                                for cc in 0..3 {
-                                    row[cc] += if r == cc { d } else { 0.0 } - w2[r] * u[cc];
-                                }
-                            }
+                            add_pair_block(&mut jtj, np, a, ya, bb, yb);
                         }
                     }
                 }
-                (jtj, jte)
+                (mom, cross, jtj, jte)
             })
             .collect();
-        let (mut jtj, mut jte) = zero();
-        for (a, b2) in parts {
+        let mut mom = vec![Moments::default(); nb];
+        let mut cross = vec![(DMat3::ZERO, DVec3::ZERO); nb * self.depth];
+        let (mut jtj, mut jte) = (vec![0.0; np * np], vec![0.0; np]);
+        for (m2, c2, a, b2) in parts {
+            mom.iter_mut().zip(&m2).for_each(|(x, y)| x.merge(y));
+            cross.iter_mut().zip(&c2).for_each(|(x, y)| {
+                x.0 += y.0;
+                x.1 += y.1;
+            });
             jtj.iter_mut().zip(a).for_each(|(x, y)| *x += y);
             jte.iter_mut().zip(b2).for_each(|(x, y)| *x += y);
+        }
+        // Subtree sums (children follow their parents, so reverse order sees leaves first).
+        for j in (0..nb).rev() {
+            if let Some(p) = b.parents[j] {
+                let mj = mom[j];
+                mom[p].merge(&mj);
+            }
+        }
+        for (hi, t) in mom.iter().enumerate() {
+            let ph = pivots[hi] - o;
+            let ga = t.mxe - ph.cross(t.we);
+            for r in 0..3 {
+                jte[3 * hi + r] += ga[r];
+            }
+            add_translation_block(&mut jtj, np, hi, t.m - ph * t.w);
+            // Elements whose lca lies below `hi` have y = M - W p for `hi` and every ancestor.
+            for &lo in &self.anc[hi] {
+                let pl = pivots[lo] - o;
+                let x = t.mm - outer(t.wm, pl) - outer(ph, t.wm) + outer(ph, pl) * t.ww;
+                let d = x.x_axis.x + x.y_axis.y + x.z_axis.z;
+                for r in 0..3 {
+                    let row = &mut jtj[(3 * lo + r) * np + 3 * hi..(3 * lo + r) * np + 3 * hi + 3];
+                    for cc in 0..3 {
+                        row[cc] += if r == cc { d } else { 0.0 } - x.col(cc)[r];
+                    }
+                }
+            }
+        }
+        // A partial bone against the bones above it: elements whose lca is at or below the
+        // upper bone on the chain, so the sums accumulate going up.
+        for hi in 0..nb {
+            let (mut sm, mut sw) = (DMat3::ZERO, DVec3::ZERO);
+            for (q, &lo) in self.anc[hi].iter().enumerate().skip(1) {
+                let (cm, cw) = cross[hi * self.depth + q];
+                sm += cm;
+                sw += cw;
+                // sum y_hi y_lo^T with y_lo = M - W p_lo
+                let x = (sm - outer(pivots[lo] - o, sw)).transpose();
+                let d = x.x_axis.x + x.y_axis.y + x.z_axis.z;
+                for r in 0..3 {
+                    let row = &mut jtj[(3 * lo + r) * np + 3 * hi..(3 * lo + r) * np + 3 * hi + 3];
+                    for cc in 0..3 {
+                        row[cc] += if r == cc { d } else { 0.0 } - x.col(cc)[r];
+                    }
+                }
+            }
+            add_translation_block(&mut jtj, np, hi, cross[hi * self.depth].1);
         }
         // Bone blocks filled their upper triangle only (and the translation blocks both).
         for r in 0..3 * nb {
@@ -673,8 +790,8 @@ impl<'a> Problem<'a> {
                 for d in 0..np {
                     a[d * np + d] += lambda * jtj[d * np + d] + 1e-12 * diag_max;
                 }
-                let mut rhs: Vec<f64> = jte.iter().map(|x| -x).collect();
-                let Some(step) = solve_dense(&mut a, &mut rhs, np) else {
+                let rhs: Vec<f64> = jte.iter().map(|x| -x).collect();
+                let Some(step) = solve_spd(&mut a, &rhs, np) else {
                     lambda *= 10.0;
                     continue;
                 };
@@ -700,6 +817,88 @@ impl<'a> Problem<'a> {
             if !accepted {
                 break;
             }
+        }
+    }
+}
+
+/// Sums over elements of their (centred) predictions M, weight sums W and residuals e that
+/// the normal equations need for bones that see an element's whole prediction.
+#[derive(Clone, Copy)]
+struct Moments {
+    /// Sum of M M^T.
+    mm: DMat3,
+    /// Sum of W M.
+    wm: DVec3,
+    /// Sum of M.
+    m: DVec3,
+    /// Sum of W.
+    w: f64,
+    /// Sum of W^2.
+    ww: f64,
+    /// Sum of M x e.
+    mxe: DVec3,
+    /// Sum of W e.
+    we: DVec3,
+}
+
+impl Default for Moments {
+    // Not derived: glam's matrices default to the identity.
+    fn default() -> Self {
+        Moments {
+            mm: DMat3::ZERO,
+            wm: DVec3::ZERO,
+            m: DVec3::ZERO,
+            w: 0.0,
+            ww: 0.0,
+            mxe: DVec3::ZERO,
+            we: DVec3::ZERO,
+        }
+    }
+}
+
+impl Moments {
+    fn add(&mut self, m: DVec3, w: f64, e: DVec3) {
+        self.mm += outer(m, m);
+        self.wm += m * w;
+        self.m += m;
+        self.w += w;
+        self.ww += w * w;
+        self.mxe += m.cross(e);
+        self.we += e * w;
+    }
+    fn merge(&mut self, o: &Moments) {
+        self.mm += o.mm;
+        self.wm += o.wm;
+        self.m += o.m;
+        self.w += o.w;
+        self.ww += o.ww;
+        self.mxe += o.mxe;
+        self.we += o.we;
+    }
+}
+
+/// Adds J_a^T J_b = (y_a . y_b) I - y_b y_a^T to the upper triangle (the block row of the
+/// smaller bone index; the lower triangle is mirrored once at the end).
+fn add_pair_block(jtj: &mut [f64], np: usize, a: usize, ya: DVec3, b: usize, yb: DVec3) {
+    let d = ya.dot(yb);
+    let (lo, hi, u, w2) = if a <= b { (a, b, ya, yb) } else { (b, a, yb, ya) };
+    for r in 0..3 {
+        let row = &mut jtj[(3 * lo + r) * np + 3 * hi..(3 * lo + r) * np + 3 * hi + 3];
+        for cc in 0..3 {
+            row[cc] += if r == cc { d } else { 0.0 } - w2[r] * u[cc];
+        }
+    }
+}
+
+/// Adds J_a^T J_t = [y_a]x and its transpose (the root translation's block column and row).
+fn add_translation_block(jtj: &mut [f64], np: usize, a: usize, ya: DVec3) {
+    let ot = np - 3;
+    let sk = skew(ya);
+    for r in 0..3 {
+        for cc in 0..3 {
+            let m = sk.col(cc)[r];
+            jtj[(3 * a + r) * np + ot + cc] += m;
+            jtj[(ot + cc) * np + 3 * a + r] += m;
         }
     }
 }

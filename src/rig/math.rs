@@ -300,9 +300,71 @@ pub fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
     Some(x)
 }
 
+/// Cholesky solve of a symmetric positive definite row-major n x n system (half the work
+/// of [`solve_dense`]); None when a pivot is not clearly positive (singular or indefinite).
+pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
+    let scale = (0..n).fold(0.0f64, |m, i| m.max(a[i * n + i].abs())).max(1e-300);
+    // Lower triangle in place: a = L L^T, row by row.
+    for i in 0..n {
+        for j in 0..=i {
+            let (ri, rj) = (i * n, j * n);
+            let s = a[ri + j] - (0..j).map(|k| a[ri + k] * a[rj + k]).sum::<f64>();
+            if i == j {
+                if s <= 1e-13 * scale {
+                    return None;
+                }
+                a[ri + i] = s.sqrt();
+            } else {
+                a[ri + j] = s / a[rj + j];
+            }
+        }
+    }
+    let mut x = b.to_vec();
+    for i in 0..n {
+        let s = x[i] - (0..i).map(|k| a[i * n + k] * x[k]).sum::<f64>();
+        x[i] = s / a[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let s = x[i] - (i + 1..n).map(|k| a[k * n + i] * x[k]).sum::<f64>();
+        x[i] = s / a[i * n + i];
+    }
+    Some(x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cholesky_matches_elimination_and_refuses_indefinite_systems() {
+        let n = 7;
+        // A = B B^T + 0.1 I is positive definite.
+        let bm: Vec<f64> = (0..n * n).map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.3).collect();
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                a[i * n + j] = (0..n).map(|k| bm[i * n + k] * bm[j * n + k]).sum::<f64>()
+                    + if i == j { 0.1 } else { 0.0 };
+            }
+        }
+        let rhs: Vec<f64> = (0..n).map(|i| i as f64 - 2.5).collect();
+        let x = solve_spd(&mut a.clone(), &rhs, n).expect("positive definite");
+        let y = solve_dense(&mut a.clone(), &mut rhs.clone(), n).expect("regular");
+        for (p, q) in x.iter().zip(&y) {
+            assert!((p - q).abs() < 1e-9 * (1.0 + q.abs()), "{p} vs {q}");
+        }
+        // Flip one eigen-direction: the matrix is regular but indefinite.
+        let mut ind = a.clone();
+        ind[0] = -ind[0] - 10.0;
+        assert!(solve_spd(&mut ind, &rhs, n).is_none());
+        // Singular: a zero row and column.
+        let mut sing = a;
+        for k in 0..n {
+            sing[2 * n + k] = 0.0;
+            sing[k * n + 2] = 0.0;
+        }
+        assert!(solve_spd(&mut sing, &rhs, n).is_none());
+    }
 
     fn rot_err(a: DQuat, b: DQuat) -> f64 {
         a.angle_between(b)

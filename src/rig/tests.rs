@@ -116,6 +116,83 @@ fn gauss_newton_gradient_matches_finite_differences() {
     }
 }
 
+#[test]
+fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
+    // A root with a two-bone arm and a branch off its middle, far from the origin, with
+    // soft weights: elements near the fork are influenced by bones below their common
+    // ancestor (the element-by-element part), the rest only through subtree moments.
+    let off = DVec3::new(40.0, -25.0, 10.0);
+    let joints = [
+        DVec3::ZERO,
+        DVec3::X,
+        DVec3::new(2.0, 0.0, 0.0),
+        DVec3::new(1.0, 1.0, 0.0),
+        DVec3::new(1.0, 2.0, 0.3),
+    ];
+    let b = Bones {
+        parents: vec![None, Some(0), Some(1), Some(1), Some(3)],
+        joints: joints.iter().map(|j| *j + off).collect(),
+    };
+    let pts: Vec<DVec3> = (0..400)
+        .map(|i| {
+            let t = i as f64 * 0.618_034;
+            let (a, c) = b.segment(1 + i % 4);
+            a + (c - a) * t.fract() + DVec3::new((t * 7.0).sin(), (t * 5.0).cos(), (t * 3.0).sin()) * 0.15
+        })
+        .collect();
+    let cand = fit::candidates(&b, &pts, 4);
+    let w = fit::rbf_weights(&cand, 3);
+    let pb = fit::Problem::new(&b, &pts, &w);
+    let g = globals(&b, &bending_poses(b.len(), 4, 0.5)[1]);
+    let moved = globals(&b, &bending_poses(b.len(), 4, 0.5)[2]);
+    let target: Vec<[f32; 3]> = (0..pts.len())
+        .map(|i| w.skin(i, pts[i], &moved).as_vec3().to_array())
+        .collect();
+    let residuals = |g: &[super::math::Rigid]| -> Vec<DVec3> {
+        (0..pts.len())
+            .map(|i| w.skin(i, pts[i], g) - super::math::v(target[i]))
+            .collect()
+    };
+    let pred: Vec<DVec3> = (0..pts.len()).map(|i| w.skin(i, pts[i], &g)).collect();
+    let (jtj, jte) = pb.normal_equations(&target, &g, &pred);
+    let np = jte.len();
+    let h = 1e-6;
+    let cols: Vec<Vec<DVec3>> = (0..np)
+        .map(|p| {
+            let mut step = vec![0.0; np];
+            step[p] = h;
+            let mut gp = g.clone();
+            pb.apply_step(&mut gp, &step);
+            step[p] = -h;
+            let mut gm = g.clone();
+            pb.apply_step(&mut gm, &step);
+            residuals(&gp)
+                .iter()
+                .zip(residuals(&gm))
+                .map(|(a, b)| (*a - b) / (2.0 * h))
+                .collect()
+        })
+        .collect();
+    let e = residuals(&g);
+    let scale = jtj.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    for p in 0..np {
+        let fd_g: f64 = cols[p].iter().zip(&e).map(|(a, b)| a.dot(*b)).sum();
+        assert!(
+            (fd_g - jte[p]).abs() < 1e-5 * (1.0 + fd_g.abs()),
+            "J^T e [{p}]: finite difference {fd_g}, analytic {}",
+            jte[p]
+        );
+        for q in 0..np {
+            let fd: f64 = cols[p].iter().zip(&cols[q]).map(|(a, b)| a.dot(*b)).sum();
+            assert!(
+                (fd - jtj[p * np + q]).abs() < 1e-6 * scale,
+                "J^T J [{p}, {q}]: finite difference {fd}, analytic {}",
+                jtj[p * np + q]
+            );
+        }
+    }
+}
+
 fn tube_sequence(poses: &[Pose]) -> (Bones, Sequence) {
     let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
     let seq = skin_rigid(&b, &pts, &bone, poses, 1.0 / 24.0);
