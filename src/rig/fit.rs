@@ -299,18 +299,12 @@ pub struct Problem<'a> {
     sub_bones: Vec<Vec<usize>>,
     /// Elements with any weight in each subtree.
     sub_elems: Vec<Vec<u32>>,
-    /// Each bone and its ancestors, bone first.
-    anc: Vec<Vec<usize>>,
-    /// Per element, the deepest bone whose subtree holds all its influences (`u32::MAX`
-    /// when it has none): the bone and its ancestors see the element's whole prediction.
-    lca: Vec<u32>,
-    /// Per element, the bones below its `lca` that hold some of its influences, as
-    /// `partial[partial_at[i]..partial_at[i + 1]]`.
-    partial_at: Vec<u32>,
-    /// See `partial_at`: each bone with the position of the element's lca in its `anc`.
-    partial: Vec<(u32, u32)>,
-    /// Longest `anc`.
-    depth: usize,
+    /// Distinct ordered pairs of bones that influence one element together (a bone with
+    /// itself included).
+    pairs: Vec<(u32, u32)>,
+    /// Per element and pair of its slots (s, t), the index into `pairs` (`u32::MAX` for an
+    /// unused slot).
+    pair_of: Vec<u32>,
 }
 
 impl<'a> Problem<'a> {
@@ -361,37 +355,23 @@ impl<'a> Problem<'a> {
                 }
             }
         }
-        let anc: Vec<Vec<usize>> = (0..n)
-            .map(|j| std::iter::successors(Some(j), |&k| bones.parents[k]).collect())
-            .collect();
-        let below = |j: usize, k: usize| tin[j] <= tin[k] && tin[k] < tout[j];
-        let mut lca = vec![u32::MAX; weights.len()];
-        let mut partial_at = Vec::with_capacity(weights.len() + 1);
-        let mut partial = Vec::new();
-        partial_at.push(0u32);
-        for (i, l) in lca.iter_mut().enumerate() {
-            let infl: Vec<usize> = (i * weights.k..(i + 1) * weights.k)
-                .filter(|&s| weights.w[s] > 0.0)
-                .map(|s| weights.bone[s] as usize)
-                .collect();
-            if let Some(&first) = infl.first() {
-                let c = anc[first]
-                    .iter()
-                    .copied()
-                    .find(|&a| infl.iter().all(|&k| below(a, k)))
-                    .unwrap_or(first);
-                *l = c as u32;
-                let start = partial.len();
-                for &k in &infl {
-                    for &a in anc[k].iter().take_while(|&&a| a != c) {
-                        if !partial[start..].iter().any(|p: &(u32, u32)| p.0 == a as u32) {
-                            let q = anc[a].iter().position(|&x| x == c).unwrap_or(0);
-                            partial.push((a as u32, q as u32));
-                        }
+        let k = weights.k;
+        let mut index = std::collections::HashMap::new();
+        let mut pairs = Vec::new();
+        let mut pair_of = vec![u32::MAX; weights.len() * k * k];
+        for i in 0..weights.len() {
+            for s in 0..k {
+                for t in 0..k {
+                    if weights.w[i * k + s] > 0.0 && weights.w[i * k + t] > 0.0 {
+                        let key = (weights.bone[i * k + s], weights.bone[i * k + t]);
+                        let q = *index.entry(key).or_insert_with(|| {
+                            pairs.push(key);
+                            pairs.len() as u32 - 1
+                        });
+                        pair_of[(i * k + s) * k + t] = q;
                     }
                 }
             }
-            partial_at.push(partial.len() as u32);
         }
         Problem {
             bones,
@@ -401,11 +381,8 @@ impl<'a> Problem<'a> {
             tout,
             sub_bones,
             sub_elems,
-            depth: anc.iter().map(Vec::len).max().unwrap_or(1),
-            anc,
-            lca,
-            partial_at,
-            partial,
+            pairs,
+            pair_of,
         }
     }
 
@@ -525,11 +502,11 @@ impl<'a> Problem<'a> {
     /// vector per bone (applied about its current pivot to its whole subtree) and the root
     /// translation. Returns (J^T J, J^T e) with e = prediction - target.
     ///
-    /// With y_a the weighted offsets of an element's influences below bone a from a's pivot
-    /// p_a, J_a^T J_b = (y_a . y_b) I - y_b y_a^T. From an element's `lca` up, y_a = M - W p_a
-    /// (M its prediction, W its weight sum), so those blocks come from moments of M summed
-    /// over subtrees: constant work per element instead of depth squared. Only the few
-    /// `partial` bones of elements on bone boundaries are accumulated element by element.
+    /// With y_a = sum of w_s (x_s - p_a) over an element's influences s below bone a (p_a
+    /// its pivot), J_a^T J_b = (y_a . y_b) I - y_b y_a^T. Summed over elements, that is a
+    /// sum over pairs of influence bones (u, v) of moments of w_s w_t x_s, x_t, which
+    /// are collected per bone pair (constant work per element, not per pair of ancestors),
+    /// summed over subtrees in both indices, and only then combined with the pivots.
     pub fn normal_equations(
         &self,
         target: &[[f32; 3]],
@@ -538,147 +515,109 @@ impl<'a> Problem<'a> {
     ) -> (Vec<f64>, Vec<f64>) {
         let b = self.bones;
         let w = self.weights;
+        let k = w.k;
         let nb = b.len();
         let np = 3 * nb + 3;
         let ot = 3 * nb;
         let pivots: Vec<DVec3> = (0..nb).map(|j| g[j].apply(b.pivot(j))).collect();
-        // Moments are taken about a point near the object, so that M M^T does not swamp
+        // Moments are taken about a point near the object, so that x x^T does not swamp
         // the lever arms when the object sits far from the origin.
         let o = pivots.first().copied().unwrap_or(DVec3::ZERO);
-        let below = |j: usize, k: usize| self.tin[j] <= self.tin[k] && self.tin[k] < self.tout[j];
-        let chunk = (self.rest.len() / 32).max(256); // at most ~32 partial sums held at once
+        let np_pairs = self.pairs.len();
         let n = self.rest.len();
+        let chunk = (n / 8).max(512); // few partial sums: each holds a moment per bone pair
         // Fixed chunks, each accumulated alone and summed in order: the fit (and the merge
         // decisions that hang on it) is bit-for-bit repeatable whatever the threads do.
-        #[allow(clippy::type_complexity)]
-        let parts: Vec<(Vec<Moments>, Vec<(DMat3, DVec3)>, Vec<f64>, Vec<f64>)> = (0..n.div_ceil(chunk))
+        let parts: Vec<(Vec<PairMoments>, Vec<BoneMoments>, DVec3)> = (0..n.div_ceil(chunk))
             .into_par_iter()
             .map(|c| {
-                let mut mom = vec![Moments::default(); nb];
-                // Per partial bone a and position q of the element's lca on a's ancestor
-                // chain: sums of M y_a^T and W y_a (the blocks of a against bones above).
-                let mut cross = vec![(DMat3::ZERO, DVec3::ZERO); nb * self.depth];
-                let (mut jtj, mut jte) = (vec![0.0; np * np], vec![0.0; np]);
-                let mut xs: Vec<(usize, f64, DVec3)> = Vec::with_capacity(w.k);
-                let mut ys: Vec<(usize, DVec3)> = Vec::new();
+                let mut pm = vec![PairMoments::default(); np_pairs];
+                let mut bm = vec![BoneMoments::default(); nb];
+                let mut esum = DVec3::ZERO;
+                let mut xs = vec![DVec3::ZERO; k];
                 for i in c * chunk..((c + 1) * chunk).min(n) {
                     let e = pred[i] - v(target[i]);
-                    // d pred / d t = I, d pred / d omega_a = -[y_a]x.
-                    for r in 0..3 {
-                        jte[ot + r] += e[r];
-                        jtj[(ot + r) * np + ot + r] += 1.0;
-                    }
-                    let top = self.lca[i];
-                    if top == u32::MAX {
-                        continue;
-                    }
-                    xs.clear();
-                    let (mut m, mut ws) = (DVec3::ZERO, 0.0);
-                    for s in 0..w.k {
-                        let wv = w.w[i * w.k + s];
+                    esum += e;
+                    for s in 0..k {
+                        let wv = w.w[i * k + s];
                         if wv > 0.0 {
-                            let k = w.bone[i * w.k + s] as usize;
-                            let x = g[k].apply(self.rest[i]);
-                            m += x * wv;
-                            ws += wv;
-                            xs.push((k, wv, x));
+                            let x = g[w.bone[i * k + s] as usize].apply(self.rest[i]) - o;
+                            xs[s] = x;
+                            bm[w.bone[i * k + s] as usize].add(x * wv, wv, e);
                         }
                     }
-                    let mc = m - o * ws;
-                    mom[top as usize].add(mc, ws, e);
-                    let part = &self.partial[self.partial_at[i] as usize..self.partial_at[i + 1] as usize];
-                    if part.is_empty() {
-                        continue;
-                    }
-                    ys.clear();
-                    for &(a, q) in part {
-                        let a = a as usize;
-                        let (mut y, mut wa) = (DVec3::ZERO, 0.0);
-                        for &(k, wv, x) in &xs {
-                            if below(a, k) {
-                                y += x * wv;
-                                wa += wv;
+                    for s in 0..k {
+                        for t in 0..k {
+                            let pi = self.pair_of[(i * k + s) * k + t];
+                            if pi != u32::MAX {
+                                let wst = w.w[i * k + s] * w.w[i * k + t];
+                                pm[pi as usize].add(xs[s], xs[t], wst);
                             }
                         }
-                        let y = y - pivots[a] * wa;
-                        ys.push((a, y));
-                        let cr = &mut cross[a * self.depth + q as usize];
-                        cr.0 += outer(mc, y);
-                        cr.1 += y * ws;
-                        // Position 0 (the bone itself, never an lca) holds the sum of y_a.
-                        cross[a * self.depth].1 += y;
-                    }
-                    for (x, &(a, ya)) in ys.iter().enumerate() {
-                        let ga = ya.cross(e);
-                        for r in 0..3 {
-                            jte[3 * a + r] += ga[r];
-                        }
-                        for &(bb, yb) in &ys[x..] {
-                            add_pair_block(&mut jtj, np, a, ya, bb, yb);
-                        }
                     }
                 }
-                (mom, cross, jtj, jte)
+                (pm, bm, esum)
             })
             .collect();
-        let mut mom = vec![Moments::default(); nb];
-        let mut cross = vec![(DMat3::ZERO, DVec3::ZERO); nb * self.depth];
-        let (mut jtj, mut jte) = (vec![0.0; np * np], vec![0.0; np]);
-        for (m2, c2, a, b2) in parts {
-            mom.iter_mut().zip(&m2).for_each(|(x, y)| x.merge(y));
-            cross.iter_mut().zip(&c2).for_each(|(x, y)| {
-                x.0 += y.0;
-                x.1 += y.1;
-            });
-            jtj.iter_mut().zip(a).for_each(|(x, y)| *x += y);
-            jte.iter_mut().zip(b2).for_each(|(x, y)| *x += y);
+        // Dense per bone pair (u, v), then summed over the subtrees of u and of v.
+        let mut full = vec![PairMoments::default(); nb * nb];
+        let mut bones_m = vec![BoneMoments::default(); nb];
+        let mut esum = DVec3::ZERO;
+        for (pm, bm, es) in parts {
+            for (q, m) in pm.iter().enumerate() {
+                let (u, vv) = self.pairs[q];
+                full[u as usize * nb + vv as usize].merge(m);
+            }
+            bones_m.iter_mut().zip(&bm).for_each(|(x, y)| x.merge(y));
+            esum += es;
         }
-        // Subtree sums (children follow their parents, so reverse order sees leaves first).
+        // Children follow their parents, so reverse order sees every subtree complete.
         for j in (0..nb).rev() {
             if let Some(p) = b.parents[j] {
-                let mj = mom[j];
-                mom[p].merge(&mj);
+                for u in 0..nb {
+                    let m = full[u * nb + j];
+                    full[u * nb + p].merge(&m);
+                }
+                let m = bones_m[j];
+                bones_m[p].merge(&m);
             }
         }
-        for (hi, t) in mom.iter().enumerate() {
-            let ph = pivots[hi] - o;
-            let ga = t.mxe - ph.cross(t.we);
+        for j in (0..nb).rev() {
+            if let Some(p) = b.parents[j] {
+                for vv in 0..nb {
+                    let m = full[j * nb + vv];
+                    full[p * nb + vv].merge(&m);
+                }
+            }
+        }
+        let mut jtj = vec![0.0; np * np];
+        let mut jte = vec![0.0; np];
+        // d pred / d t = I for every element.
+        for r in 0..3 {
+            jte[ot + r] = esum[r];
+            jtj[(ot + r) * np + ot + r] = n as f64;
+        }
+        for a in 0..nb {
+            let pa = pivots[a] - o;
+            let bmom = &bones_m[a];
+            let ga = bmom.xe - pa.cross(bmom.we);
             for r in 0..3 {
-                jte[3 * hi + r] += ga[r];
+                jte[3 * a + r] = ga[r];
             }
-            add_translation_block(&mut jtj, np, hi, t.m - ph * t.w);
-            // Elements whose lca lies below `hi` have y = M - W p for `hi` and every ancestor.
-            for &lo in &self.anc[hi] {
-                let pl = pivots[lo] - o;
-                let x = t.mm - outer(t.wm, pl) - outer(ph, t.wm) + outer(ph, pl) * t.ww;
-                let d = x.x_axis.x + x.y_axis.y + x.z_axis.z;
+            add_translation_block(&mut jtj, np, a, bmom.x - pa * bmom.w);
+            for bb in a..nb {
+                let pb = pivots[bb] - o;
+                let m = &full[a * nb + bb];
+                // sum y_b y_a^T = sum w_s w_t (x_t - p_b)(x_s - p_a)^T
+                let y = m.ts - outer(m.t, pa) - outer(pb, m.s) + outer(pb, pa) * m.w;
+                let d = y.x_axis.x + y.y_axis.y + y.z_axis.z;
                 for r in 0..3 {
-                    let row = &mut jtj[(3 * lo + r) * np + 3 * hi..(3 * lo + r) * np + 3 * hi + 3];
+                    let row = &mut jtj[(3 * a + r) * np + 3 * bb..(3 * a + r) * np + 3 * bb + 3];
                     for cc in 0..3 {
-                        row[cc] += if r == cc { d } else { 0.0 } - x.col(cc)[r];
+                        row[cc] += if r == cc { d } else { 0.0 } - y.col(cc)[r];
                     }
                 }
             }
-        }
-        // A partial bone against the bones above it: elements whose lca is at or below the
-        // upper bone on the chain, so the sums accumulate going up.
-        for hi in 0..nb {
-            let (mut sm, mut sw) = (DMat3::ZERO, DVec3::ZERO);
-            for (q, &lo) in self.anc[hi].iter().enumerate().skip(1) {
-                let (cm, cw) = cross[hi * self.depth + q];
-                sm += cm;
-                sw += cw;
-                // sum y_hi y_lo^T with y_lo = M - W p_lo
-                let x = (sm - outer(pivots[lo] - o, sw)).transpose();
-                let d = x.x_axis.x + x.y_axis.y + x.z_axis.z;
-                for r in 0..3 {
-                    let row = &mut jtj[(3 * lo + r) * np + 3 * hi..(3 * lo + r) * np + 3 * hi + 3];
-                    for cc in 0..3 {
-                        row[cc] += if r == cc { d } else { 0.0 } - x.col(cc)[r];
-                    }
-                }
-            }
-            add_translation_block(&mut jtj, np, hi, cross[hi * self.depth].1);
         }
         // Bone blocks filled their upper triangle only (and the translation blocks both).
         for r in 0..3 * nb {
@@ -821,72 +760,68 @@ impl<'a> Problem<'a> {
     }
 }
 
-/// Sums over elements of their (centred) predictions M, weight sums W and residuals e that
-/// the normal equations need for bones that see an element's whole prediction.
+/// Sums over elements and influence pairs (s on bone u, t on bone v) of one bone pair.
 #[derive(Clone, Copy)]
-struct Moments {
-    /// Sum of M M^T.
-    mm: DMat3,
-    /// Sum of W M.
-    wm: DVec3,
-    /// Sum of M.
-    m: DVec3,
-    /// Sum of W.
+struct PairMoments {
+    /// Sum of w_s w_t x_t x_s^T.
+    ts: DMat3,
+    /// Sum of w_s w_t x_t.
+    t: DVec3,
+    /// Sum of w_s w_t x_s.
+    s: DVec3,
+    /// Sum of w_s w_t.
     w: f64,
-    /// Sum of W^2.
-    ww: f64,
-    /// Sum of M x e.
-    mxe: DVec3,
-    /// Sum of W e.
+}
+
+impl Default for PairMoments {
+    // Not derived: glam's matrices default to the identity.
+    fn default() -> Self {
+        PairMoments {
+            ts: DMat3::ZERO,
+            t: DVec3::ZERO,
+            s: DVec3::ZERO,
+            w: 0.0,
+        }
+    }
+}
+
+impl PairMoments {
+    fn add(&mut self, xs: DVec3, xt: DVec3, w: f64) {
+        let wt = xt * w;
+        self.ts += outer(wt, xs);
+        self.t += wt;
+        self.s += xs * w;
+        self.w += w;
+    }
+    fn merge(&mut self, o: &PairMoments) {
+        self.ts += o.ts;
+        self.t += o.t;
+        self.s += o.s;
+        self.w += o.w;
+    }
+}
+
+/// Sums over elements of one bone's influences: w_s x_s, w_s, w_s x_s x e and w_s e.
+#[derive(Clone, Copy, Default)]
+struct BoneMoments {
+    x: DVec3,
+    w: f64,
+    xe: DVec3,
     we: DVec3,
 }
 
-impl Default for Moments {
-    // Not derived: glam's matrices default to the identity.
-    fn default() -> Self {
-        Moments {
-            mm: DMat3::ZERO,
-            wm: DVec3::ZERO,
-            m: DVec3::ZERO,
-            w: 0.0,
-            ww: 0.0,
-            mxe: DVec3::ZERO,
-            we: DVec3::ZERO,
-        }
-    }
-}
-
-impl Moments {
-    fn add(&mut self, m: DVec3, w: f64, e: DVec3) {
-        self.mm += outer(m, m);
-        self.wm += m * w;
-        self.m += m;
+impl BoneMoments {
+    fn add(&mut self, wx: DVec3, w: f64, e: DVec3) {
+        self.x += wx;
         self.w += w;
-        self.ww += w * w;
-        self.mxe += m.cross(e);
+        self.xe += wx.cross(e);
         self.we += e * w;
     }
-    fn merge(&mut self, o: &Moments) {
-        self.mm += o.mm;
-        self.wm += o.wm;
-        self.m += o.m;
+    fn merge(&mut self, o: &BoneMoments) {
+        self.x += o.x;
         self.w += o.w;
-        self.ww += o.ww;
-        self.mxe += o.mxe;
+        self.xe += o.xe;
         self.we += o.we;
-    }
-}
-
-/// Adds J_a^T J_b = (y_a . y_b) I - y_b y_a^T to the upper triangle (the block row of the
-/// smaller bone index; the lower triangle is mirrored once at the end).
-fn add_pair_block(jtj: &mut [f64], np: usize, a: usize, ya: DVec3, b: usize, yb: DVec3) {
-    let d = ya.dot(yb);
-    let (lo, hi, u, w2) = if a <= b { (a, b, ya, yb) } else { (b, a, yb, ya) };
-    for r in 0..3 {
-        let row = &mut jtj[(3 * lo + r) * np + 3 * hi..(3 * lo + r) * np + 3 * hi + 3];
-        for cc in 0..3 {
-            row[cc] += if r == cc { d } else { 0.0 } - w2[r] * u[cc];
-        }
     }
 }
 
