@@ -308,7 +308,7 @@ pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
     for i in 0..n {
         for j in 0..=i {
             let (ri, rj) = (i * n, j * n);
-            let s = a[ri + j] - (0..j).map(|k| a[ri + k] * a[rj + k]).sum::<f64>();
+            let s = a[ri + j] - dot(&a[ri..ri + j], &a[rj..rj + j]);
             if i == j {
                 if s <= 1e-13 * scale {
                     return None;
@@ -321,7 +321,7 @@ pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
     }
     let mut x = b.to_vec();
     for i in 0..n {
-        let s = x[i] - (0..i).map(|k| a[i * n + k] * x[k]).sum::<f64>();
+        let s = x[i] - dot(&a[i * n..i * n + i], &x[..i]);
         x[i] = s / a[i * n + i];
     }
     for i in (0..n).rev() {
@@ -329,6 +329,19 @@ pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
         x[i] = s / a[i * n + i];
     }
     Some(x)
+}
+
+/// Dot product with four running sums (lets the compiler use vector registers).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 #[cfg(test)]
