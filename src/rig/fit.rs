@@ -24,7 +24,7 @@ use super::math::{
     chordal_mean, fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp,
     solve_spd, sym_eigen3, v, Rigid,
 };
-use glam::{DMat3, DQuat, DVec3};
+use glam::{DAffine3, DMat3, DQuat, DVec3};
 use rayon::prelude::*;
 
 /// A rest skeleton: joint positions and parents (parents before children, joint 0 the root).
@@ -148,6 +148,18 @@ impl Weights {
         }
         x
     }
+    /// [`Weights::skin`] with the transforms as matrices (see [`affines`]): the hot loops'
+    /// form, a matrix product being cheaper than a quaternion rotation.
+    pub fn skin_affine(&self, i: usize, u: DVec3, m: &[DAffine3]) -> DVec3 {
+        let mut x = DVec3::ZERO;
+        for s in 0..self.k {
+            let w = self.w[i * self.k + s];
+            if w > 0.0 {
+                x += m[self.bone[i * self.k + s] as usize].transform_point3(u) * w;
+            }
+        }
+        x
+    }
     /// The bone with the largest weight of element i.
     pub fn dominant(&self, i: usize) -> usize {
         (0..self.k)
@@ -155,6 +167,13 @@ impl Weights {
             .map(|s| self.bone[i * self.k + s] as usize)
             .unwrap_or(0)
     }
+}
+
+/// Rigid transforms as affine matrices.
+pub fn affines(g: &[Rigid]) -> Vec<DAffine3> {
+    g.iter()
+        .map(|r| DAffine3::from_rotation_translation(r.r, r.t))
+        .collect()
 }
 
 /// Options of the pose and weight fit.
@@ -403,8 +422,9 @@ impl<'a> Problem<'a> {
         let b = self.bones;
         let w = self.weights;
         let mut g = globals(b, init);
+        let mut gm = affines(&g);
         let mut pred: Vec<DVec3> = (0..self.rest.len())
-            .map(|i| w.skin(i, self.rest[i], &g))
+            .map(|i| w.skin_affine(i, self.rest[i], &gm))
             .collect();
         let prior = smooth.max(1e-9);
         let (mut src, mut dst, mut wts) = (Vec::new(), Vec::new(), Vec::new());
@@ -427,7 +447,7 @@ impl<'a> Problem<'a> {
                         let wv = w.w[i * w.k + s];
                         let k = w.bone[i * w.k + s] as usize;
                         if wv > 0.0 && self.tin[j] <= self.tin[k] && self.tin[k] < self.tout[j] {
-                            x += g[k].apply(self.rest[i]) * wv;
+                            x += gm[k].transform_point3(self.rest[i]) * wv;
                             sw += wv;
                         }
                     }
@@ -471,11 +491,13 @@ impl<'a> Problem<'a> {
                 };
                 for &k in &self.sub_bones[j] {
                     g[k] = m.mul(&g[k]);
+                    gm[k] = DAffine3::from_rotation_translation(g[k].r, g[k].t);
                 }
+                let mr = DMat3::from_quat(m.r);
                 for (&i, &(x, sw)) in elems.iter().zip(&inside) {
                     // m is rigid and the subtree weights sum to sw: sum w m(G u) = R x + sw t.
                     let i = i as usize;
-                    pred[i] += m.r * x + m.t * sw - x;
+                    pred[i] += mr * x + m.t * sw - x;
                 }
             }
         }
@@ -493,8 +515,9 @@ impl<'a> Problem<'a> {
 
     /// Predictions of every element under world transforms g.
     fn predict(&self, g: &[Rigid]) -> Vec<DVec3> {
+        let m = affines(g);
         (0..self.rest.len())
-            .map(|i| self.weights.skin(i, self.rest[i], g))
+            .map(|i| self.weights.skin_affine(i, self.rest[i], &m))
             .collect()
     }
 
@@ -520,6 +543,7 @@ impl<'a> Problem<'a> {
         let np = 3 * nb + 3;
         let ot = 3 * nb;
         let pivots: Vec<DVec3> = (0..nb).map(|j| g[j].apply(b.pivot(j))).collect();
+        let gm = affines(g);
         // Moments are taken about a point near the object, so that x x^T does not swamp
         // the lever arms when the object sits far from the origin.
         let o = pivots.first().copied().unwrap_or(DVec3::ZERO);
@@ -541,7 +565,7 @@ impl<'a> Problem<'a> {
                     for s in 0..k {
                         let wv = w.w[i * k + s];
                         if wv > 0.0 {
-                            let x = g[w.bone[i * k + s] as usize].apply(self.rest[i]) - o;
+                            let x = gm[w.bone[i * k + s] as usize].transform_point3(self.rest[i]) - o;
                             xs[s] = x;
                             bm[w.bone[i * k + s] as usize].add(x * wv, wv, e);
                         }
@@ -1241,9 +1265,9 @@ pub fn rmse(
         .par_iter()
         .zip(poses.par_iter())
         .map(|(tgt, p)| {
-            let g = globals(b, p);
+            let m = affines(&globals(b, p));
             (0..n)
-                .map(|i| (w.skin(i, rest[i], &g) - v(tgt[i])).length_squared())
+                .map(|i| (w.skin_affine(i, rest[i], &m) - v(tgt[i])).length_squared())
                 .sum::<f64>()
         })
         .collect::<Vec<f64>>()
