@@ -549,7 +549,8 @@ impl<'a> Problem<'a> {
         let o = pivots.first().copied().unwrap_or(DVec3::ZERO);
         let np_pairs = self.pairs.len();
         let n = self.rest.len();
-        let chunk = (n / 8).max(512); // few partial sums: each holds a moment per bone pair
+        // Few partial sums: each holds a moment per bone pair.
+        let chunk = (n / 8).max(512);
         // Fixed chunks, each accumulated alone and summed in order: the fit (and the merge
         // decisions that hang on it) is bit-for-bit repeatable whatever the threads do.
         let parts: Vec<(Vec<PairMoments>, Vec<BoneMoments>, DVec3)> = (0..n.div_ceil(chunk))
@@ -565,7 +566,8 @@ impl<'a> Problem<'a> {
                     for s in 0..k {
                         let wv = w.w[i * k + s];
                         if wv > 0.0 {
-                            let x = gm[w.bone[i * k + s] as usize].transform_point3(self.rest[i]) - o;
+                            let x =
+                                gm[w.bone[i * k + s] as usize].transform_point3(self.rest[i]) - o;
                             xs[s] = x;
                             bm[w.bone[i * k + s] as usize].add(x * wv, wv, e);
                         }
@@ -637,8 +639,8 @@ impl<'a> Problem<'a> {
                 let d = y.x_axis.x + y.y_axis.y + y.z_axis.z;
                 for r in 0..3 {
                     let row = &mut jtj[(3 * a + r) * np + 3 * bb..(3 * a + r) * np + 3 * bb + 3];
-                    for cc in 0..3 {
-                        row[cc] += if r == cc { d } else { 0.0 } - y.col(cc)[r];
+                    for (cc, x) in row.iter_mut().enumerate() {
+                        *x += if r == cc { d } else { 0.0 } - y.col(cc)[r];
                     }
                 }
             }

@@ -303,7 +303,9 @@ pub fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
 /// Cholesky solve of a symmetric positive definite row-major n x n system (half the work
 /// of [`solve_dense`]); None when a pivot is not clearly positive (singular or indefinite).
 pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
-    let scale = (0..n).fold(0.0f64, |m, i| m.max(a[i * n + i].abs())).max(1e-300);
+    let scale = (0..n)
+        .fold(0.0f64, |m, i| m.max(a[i * n + i].abs()))
+        .max(1e-300);
     // Lower triangle in place: a = L L^T, row by row.
     for i in 0..n {
         for j in 0..=i {
@@ -335,7 +337,12 @@ pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0; 4];
     let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
     for (x, y) in ca.zip(cb) {
         for l in 0..4 {
             acc[l] += x[l] * y[l];
@@ -352,7 +359,9 @@ mod tests {
     fn cholesky_matches_elimination_and_refuses_indefinite_systems() {
         let n = 7;
         // A = B B^T + 0.1 I is positive definite.
-        let bm: Vec<f64> = (0..n * n).map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.3).collect();
+        let bm: Vec<f64> = (0..n * n)
+            .map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.3)
+            .collect();
         let mut a = vec![0.0; n * n];
         for i in 0..n {
             for j in 0..n {

@@ -137,7 +137,8 @@ fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
         .map(|i| {
             let t = i as f64 * 0.618_034;
             let (a, c) = b.segment(1 + i % 4);
-            a + (c - a) * t.fract() + DVec3::new((t * 7.0).sin(), (t * 5.0).cos(), (t * 3.0).sin()) * 0.15
+            a + (c - a) * t.fract()
+                + DVec3::new((t * 7.0).sin(), (t * 5.0).cos(), (t * 3.0).sin()) * 0.15
         })
         .collect();
     let cand = fit::candidates(&b, &pts, 4);
