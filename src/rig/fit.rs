@@ -22,7 +22,7 @@
 
 use super::math::{
     chordal_mean, fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp,
-    solve_spd, sym_eigen3, v, Rigid,
+    solve_spd, sym_eigen3, v, PointMap, Rigid,
 };
 use glam::{DAffine3, DMat3, DQuat, DVec3};
 use rayon::prelude::*;
@@ -137,25 +137,15 @@ impl Weights {
     pub fn is_empty(&self) -> bool {
         self.w.is_empty()
     }
-    /// Skinned position of element `i` under world transforms `g`.
-    pub fn skin(&self, i: usize, u: DVec3, g: &[Rigid]) -> DVec3 {
+    /// Skinned position of element `i` under world transforms `g` (rigid transforms, or
+    /// their matrices from [`affines`] in the hot loops: a matrix product is cheaper than a
+    /// quaternion rotation).
+    pub fn skin<T: PointMap>(&self, i: usize, u: DVec3, g: &[T]) -> DVec3 {
         let mut x = DVec3::ZERO;
         for s in 0..self.k {
             let w = self.w[i * self.k + s];
             if w > 0.0 {
-                x += g[self.bone[i * self.k + s] as usize].apply(u) * w;
-            }
-        }
-        x
-    }
-    /// [`Weights::skin`] with the transforms as matrices (see [`affines`]): the hot loops'
-    /// form, a matrix product being cheaper than a quaternion rotation.
-    pub fn skin_affine(&self, i: usize, u: DVec3, m: &[DAffine3]) -> DVec3 {
-        let mut x = DVec3::ZERO;
-        for s in 0..self.k {
-            let w = self.w[i * self.k + s];
-            if w > 0.0 {
-                x += m[self.bone[i * self.k + s] as usize].transform_point3(u) * w;
+                x += g[self.bone[i * self.k + s] as usize].map_point(u) * w;
             }
         }
         x
@@ -424,7 +414,7 @@ impl<'a> Problem<'a> {
         let mut g = globals(b, init);
         let mut gm = affines(&g);
         let mut pred: Vec<DVec3> = (0..self.rest.len())
-            .map(|i| w.skin_affine(i, self.rest[i], &gm))
+            .map(|i| w.skin(i, self.rest[i], &gm))
             .collect();
         let prior = smooth.max(1e-9);
         let (mut src, mut dst, mut wts) = (Vec::new(), Vec::new(), Vec::new());
@@ -517,7 +507,7 @@ impl<'a> Problem<'a> {
     fn predict(&self, g: &[Rigid]) -> Vec<DVec3> {
         let m = affines(g);
         (0..self.rest.len())
-            .map(|i| self.weights.skin_affine(i, self.rest[i], &m))
+            .map(|i| self.weights.skin(i, self.rest[i], &m))
             .collect()
     }
 
@@ -1269,7 +1259,7 @@ pub fn rmse(
         .map(|(tgt, p)| {
             let m = affines(&globals(b, p));
             (0..n)
-                .map(|i| (w.skin_affine(i, rest[i], &m) - v(tgt[i])).length_squared())
+                .map(|i| (w.skin(i, rest[i], &m) - v(tgt[i])).length_squared())
                 .sum::<f64>()
         })
         .collect::<Vec<f64>>()

@@ -41,6 +41,24 @@ impl Rigid {
     }
 }
 
+/// A transform of points: rigid, or the same as an affine matrix.
+pub trait PointMap {
+    /// The image of point `x`.
+    fn map_point(&self, x: DVec3) -> DVec3;
+}
+
+impl PointMap for Rigid {
+    fn map_point(&self, x: DVec3) -> DVec3 {
+        self.apply(x)
+    }
+}
+
+impl PointMap for glam::DAffine3 {
+    fn map_point(&self, x: DVec3) -> DVec3 {
+        self.transform_point3(x)
+    }
+}
+
 /// f32 triple to f64 vector.
 pub fn v(p: [f32; 3]) -> DVec3 {
     DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)

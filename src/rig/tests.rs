@@ -80,6 +80,23 @@ fn two_bone_tube_is_fitted_to_float_precision() {
     assert!(e < 1e-4, "rmse {e}");
 }
 
+/// The world transforms `g` stepped by +h and -h along parameter `p` of the pose problem.
+fn stepped(
+    pb: &fit::Problem,
+    g: &[super::math::Rigid],
+    p: usize,
+    h: f64,
+) -> (Vec<super::math::Rigid>, Vec<super::math::Rigid>) {
+    let mut step = vec![0.0; 3 * g.len() + 3];
+    let mut out = [g.to_vec(), g.to_vec()];
+    for (sign, gs) in [1.0, -1.0].into_iter().zip(out.iter_mut()) {
+        step[p] = sign * h;
+        pb.apply_step(gs, &step);
+    }
+    let [gp, gm] = out;
+    (gp, gm)
+}
+
 #[test]
 fn gauss_newton_gradient_matches_finite_differences() {
     let (b, pts, bone) = tube(3, 1.0, 0.15, 3, 6);
@@ -100,13 +117,7 @@ fn gauss_newton_gradient_matches_finite_differences() {
     let np = jte.len();
     let h = 1e-6;
     for p in 0..np {
-        let mut step = vec![0.0; np];
-        step[p] = h;
-        let mut gp = g.clone();
-        pb.apply_step(&mut gp, &step);
-        step[p] = -h;
-        let mut gm = g.clone();
-        pb.apply_step(&mut gm, &step);
+        let (gp, gm) = stepped(&pb, &g, p, h);
         let fd = (sse(&gp) - sse(&gm)) / (2.0 * h) * 0.5;
         assert!(
             (fd - jte[p]).abs() < 1e-5 * (1.0 + fd.abs()),
@@ -160,13 +171,7 @@ fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
     let h = 1e-6;
     let cols: Vec<Vec<DVec3>> = (0..np)
         .map(|p| {
-            let mut step = vec![0.0; np];
-            step[p] = h;
-            let mut gp = g.clone();
-            pb.apply_step(&mut gp, &step);
-            step[p] = -h;
-            let mut gm = g.clone();
-            pb.apply_step(&mut gm, &step);
+            let (gp, gm) = stepped(&pb, &g, p, h);
             residuals(&gp)
                 .iter()
                 .zip(residuals(&gm))
