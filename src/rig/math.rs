@@ -393,7 +393,7 @@ mod tests {
         for (p, q) in x.iter().zip(&y) {
             assert!((p - q).abs() < 1e-9 * (1.0 + q.abs()), "{p} vs {q}");
         }
-        // Flip one eigen-direction: the matrix is regular but indefinite.
+        // A negative diagonal entry: the matrix is indefinite.
         let mut ind = a.clone();
         ind[0] = -ind[0] - 10.0;
         assert!(solve_spd(&mut ind, &rhs, n).is_none());
