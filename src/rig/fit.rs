@@ -8,8 +8,10 @@
 //! tau. Frames are independent given the weights (rayon over frames). Weights are then
 //! solved per element (rayon over elements) as a least-squares problem over its nearest
 //! bones with w >= 0 and sum w = 1, a small ridge toward the RBF prior, and top-k sparsity.
-//! Each block is a global minimiser of its sub-problem, so the objective never increases;
-//! no step sizes to tune, no gradients.
+//! Each block is a global minimiser of its sub-problem, so the objective never increases.
+//! After the sweeps, a few Levenberg-Marquardt iterations move all of a frame's rotations
+//! together (the sweeps alone crawl where bones are coupled); their normal equations come
+//! from moments per pair of influence bones, and each step is a Cholesky solve.
 //!
 //! Weights keep the RigGS form `w_ij ∝ exp(-d_ij^2 / (2 r_j^2)) eta_ij` (d_ij: distance to
 //! bone segment (J_p, J_j)): the RBF gives the initial weights and the candidate bones,
