@@ -163,9 +163,7 @@ impl Weights {
 
 /// Rigid transforms as affine matrices.
 pub fn affines(g: &[Rigid]) -> Vec<DAffine3> {
-    g.iter()
-        .map(|r| DAffine3::from_rotation_translation(r.r, r.t))
-        .collect()
+    g.iter().map(Rigid::affine).collect()
 }
 
 /// Options of the pose and weight fit.
@@ -483,7 +481,7 @@ impl<'a> Problem<'a> {
                 };
                 for &k in &self.sub_bones[j] {
                     g[k] = m.mul(&g[k]);
-                    gm[k] = DAffine3::from_rotation_translation(g[k].r, g[k].t);
+                    gm[k] = g[k].affine();
                 }
                 let mr = DMat3::from_quat(m.r);
                 for (&i, &(x, sw)) in elems.iter().zip(&inside) {

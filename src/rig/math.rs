@@ -35,6 +35,11 @@ impl Rigid {
             t: self.r * o.t + self.t,
         }
     }
+    /// The same transform as an affine matrix (cheaper to apply to many points).
+    #[inline]
+    pub fn affine(&self) -> glam::DAffine3 {
+        glam::DAffine3::from_rotation_translation(self.r, self.t)
+    }
     /// Rotation by `r` about the point `c`.
     pub fn about(r: DQuat, c: DVec3) -> Rigid {
         Rigid { r, t: c - r * c }
