@@ -44,8 +44,8 @@ pub struct Args {
     /// Relative RMSE increase that merging bones may cost (plus 0.02 % of the diagonal).
     #[arg(long, default_value_t = 0.05)]
     pub merge_rel: f64,
-    /// Solve the rest shape with the poses and weights (toward the bind pose) instead of
-    /// keeping the sampled rest frame.
+    /// Solve the rest shape with the poses and weights (toward the bind pose) in every
+    /// alternation of the structure search too, not only in the final polish.
     #[arg(long)]
     pub solve_rest: bool,
     /// Part labels for the symmetry step: "none", or "motion" (clusters of phase-free
@@ -55,6 +55,10 @@ pub struct Args {
     /// Candidate bones per element beyond --k that the weight solve may choose from.
     #[arg(long, default_value_t = 8)]
     pub extra_candidates: usize,
+    /// Final rounds of rest shape and weights of every element, poses re-fitted between
+    /// them, once the skeleton is fixed (0: keep the sampled rest frame as the rest shape).
+    #[arg(long, default_value_t = 3)]
+    pub polish_rounds: usize,
 }
 
 /// Runs `riggs rig`.
@@ -87,6 +91,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     o.refine_rounds = a.refine_rounds;
     o.split_rounds = a.split_rounds;
     o.refine_iters = a.refine_iters;
+    anyhow::ensure!(
+        a.polish_rounds <= 100,
+        "--polish-rounds {} must be at most 100",
+        a.polish_rounds
+    );
+    o.polish_rounds = a.polish_rounds;
     anyhow::ensure!(
         a.merge_rel.is_finite() && a.merge_rel >= 0.0,
         "--merge-rel {} must be a number >= 0",

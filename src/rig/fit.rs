@@ -188,7 +188,8 @@ pub struct FitOptions {
     pub extra_candidates: usize,
     /// Most elements the poses are fitted on (an even spread of them; 0: all).
     pub pose_elements: usize,
-    /// Solve the rest shape too (see [`fit_rest`]) instead of keeping the sampled frame.
+    /// Solve the rest shape in every alternation too (see [`fit_rest`]), not only in the
+    /// final polish of `rig_motion`.
     pub solve_rest: bool,
 }
 

@@ -65,6 +65,9 @@ pub struct RigOptions {
     pub holdout_every: usize,
     /// Derive part labels from motion clusters when none are given (symmetry enhancement).
     pub motion_labels: bool,
+    /// Final rounds of rest shape and weights of every element (the poses re-fitted between
+    /// rounds) once the skeleton is fixed; 0 keeps the sampled rest frame.
+    pub polish_rounds: usize,
 }
 
 impl Default for RigOptions {
@@ -83,6 +86,7 @@ impl Default for RigOptions {
             refine_iters: 2,
             holdout_every: 5,
             motion_labels: false,
+            polish_rounds: 3,
         }
     }
 }
@@ -274,11 +278,7 @@ pub fn rig_motion(
     step("fit", &mut lap);
     (bones, st) = merge_rounds(bones, st, err, &sub.rest, &targets, o, scale);
     let mut poses = st.poses;
-    fit::canonical_gauge(&bones, &st.w, &mut poses);
-    {
-        let pb = fit::Problem::new(&bones, &st.rest, &st.w);
-        fit::continuity_pass(&pb, &targets, &mut poses, 1e-3);
-    }
+    stabilise(&bones, &st.rest, &st.w, &targets, &mut poses);
     // Weights (and rest positions) of every element against the fitted, gauge-fixed poses
     // (the weights follow the poses, so the gauge fix costs no accuracy).
     let (w, rest) = {
@@ -290,11 +290,24 @@ pub fn rig_motion(
             st.rest
         };
         let mut w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
-        if o.fit.solve_rest {
-            for _ in 0..o.refine_iters.max(1) {
-                cur = fit::fit_rest(&bones, &rest, &w, &all_targets, &poses);
-                w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
+        // The polish: LBS from one sampled frame cannot reproduce the others exactly (the
+        // blended transform of an element is not a rigid one), so the rest shape is solved
+        // too, now that the skeleton is fixed; the poses follow it on the subset.
+        let rounds = if o.fit.solve_rest {
+            o.polish_rounds.max(1)
+        } else {
+            o.polish_rounds
+        };
+        for r in 0..rounds {
+            if r > 0 {
+                let rest_sub: Vec<DVec3> = sub.idx.iter().map(|&i| cur[i]).collect();
+                let w_sub = sub.weights(&w);
+                let pb = fit::Problem::new(&bones, &rest_sub, &w_sub);
+                poses = fit::fit_poses(&pb, &targets, &poses, &o.fit);
+                stabilise(&bones, &rest_sub, &w_sub, &targets, &mut poses);
             }
+            cur = fit::fit_rest(&bones, &rest, &w, &all_targets, &poses);
+            w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
         }
         (w, cur)
     };
@@ -428,6 +441,20 @@ pub fn rig_motion(
         metrics,
         nodes: node_rest,
     })
+}
+
+/// Fixes the turns the data leaves free and re-fits frames whose keys jump, so the keys
+/// interpolate (see [`fit::canonical_gauge`] and [`fit::continuity_pass`]).
+fn stabilise(
+    bones: &Bones,
+    rest: &[DVec3],
+    w: &fit::Weights,
+    targets: &[&[[f32; 3]]],
+    poses: &mut [Pose],
+) {
+    fit::canonical_gauge(bones, w, poses);
+    let pb = fit::Problem::new(bones, rest, w);
+    fit::continuity_pass(&pb, targets, poses, 1e-3);
 }
 
 /// The elements the poses are fitted on: all of them, or an even spread when there are more.

@@ -450,12 +450,19 @@ fn parts_without_relative_motion_are_merged_not_split() {
     assert!(r.metrics.rmse_pct < 1.0, "rmse {}", r.metrics.rmse_pct);
 }
 
-#[test]
-fn rest_solve_recovers_the_bind_pose_under_blended_weights() {
-    // Two bones blended 50/50 over the middle ring: LBS from the bind pose. Skinning from a
-    // posed frame instead cannot reproduce the other frames; the rest solve finds the bind.
+/// Two bones blended 50/50 over the middle ring (LBS from the bind pose `pts`) under
+/// bending poses: skinning from any posed frame instead cannot reproduce the others.
+fn blended_tube(
+    frames: usize,
+) -> (
+    Bones,
+    Vec<DVec3>,
+    fit::Weights,
+    Vec<Pose>,
+    Vec<Vec<[f32; 3]>>,
+) {
     let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
-    let poses = bending_poses(b.len(), 12, 0.8);
+    let poses = bending_poses(b.len(), frames, 0.8);
     let mut w = fit::Weights {
         k: 2,
         bone: Vec::new(),
@@ -471,7 +478,7 @@ fn rest_solve_recovers_the_bind_pose_under_blended_weights() {
         w.bone.extend([1, 2]);
         w.w.extend([a, c]);
     }
-    let frames: Vec<Vec<[f32; 3]>> = poses
+    let skinned: Vec<Vec<[f32; 3]>> = poses
         .iter()
         .map(|p| {
             let g = globals(&b, p);
@@ -480,6 +487,12 @@ fn rest_solve_recovers_the_bind_pose_under_blended_weights() {
                 .collect()
         })
         .collect();
+    (b, pts, w, poses, skinned)
+}
+
+#[test]
+fn rest_solve_recovers_the_bind_pose_under_blended_weights() {
+    let (b, pts, w, poses, frames) = blended_tube(12);
     let targets: Vec<&[[f32; 3]]> = frames.iter().map(|f| f.as_slice()).collect();
     let x0: Vec<DVec3> = frames[3].iter().map(|p| crate::rig::math::v(*p)).collect();
     let before = pts
@@ -502,6 +515,41 @@ fn rest_solve_recovers_the_bind_pose_under_blended_weights() {
         "rest error {after} (sampled frame {before})"
     );
     assert!(fit::rmse(&b, &solved, &w, &targets, &poses) < 1e-3 * before);
+}
+
+#[test]
+fn polish_solves_the_rest_shape_that_one_sampled_frame_cannot_give() {
+    // The rig's rest shape starts as one posed frame of blended LBS; the final polish
+    // (rest shape, weights, poses) must bring the error well below the unpolished fit's.
+    let (_, _, _, _, frames) = blended_tube(40);
+    let times = (0..frames.len()).map(|t| t as f32 / 24.0).collect();
+    let seq = Sequence::from_frames(times, frames, vec![]).unwrap();
+    let rig = |polish_rounds| {
+        let o = super::RigOptions {
+            polish_rounds,
+            split_rounds: 0,
+            ..super::RigOptions::default()
+        };
+        super::rig_motion(&seq, None, None, None, &o)
+            .unwrap()
+            .metrics
+    };
+    let (raw, polished) = (rig(0), rig(3));
+    assert_eq!(polished.joints, raw.joints);
+    assert!(
+        polished.rmse_pct < 0.85 * raw.rmse_pct,
+        "polished {} % against {} %",
+        polished.rmse_pct,
+        raw.rmse_pct
+    );
+    // Held-out frames (interpolated poses) must not pay for it.
+    let held = |m: &super::Metrics| m.rmse_heldout_pct.unwrap_or(f64::INFINITY);
+    assert!(
+        held(&polished) < 1.01 * held(&raw),
+        "held-out {} % against {} %",
+        held(&polished),
+        held(&raw)
+    );
 }
 
 /// Hard weights: each element fully on its bone.
