@@ -88,7 +88,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Some(&nodes),
         None,
         Some(model.canonical()),
-        &RigOptions::default(),
+        // Reconstructed motion is noisy, and re-fitting the poses in the polish fits the
+        // noise (held-out rig error jumpingjack 1.06 -> 1.54 %, walker 3.45 -> 4.95 %):
+        // only the rest shape and weights are polished.
+        &RigOptions {
+            polish_rounds: 1,
+            ..RigOptions::default()
+        },
     )
     .with_context(|| {
         format!(
