@@ -450,8 +450,6 @@ fn parts_without_relative_motion_are_merged_not_split() {
     assert!(r.metrics.rmse_pct < 1.0, "rmse {}", r.metrics.rmse_pct);
 }
 
-/// Two bones blended 50/50 over the middle ring (LBS from the bind pose `pts`) under
-/// bending poses: skinning from any posed frame instead cannot reproduce the others.
 /// Bones, bind-pose points, weights, poses and skinned frames of [`blended_tube`].
 type BlendedTube = (
     Bones,
@@ -461,6 +459,8 @@ type BlendedTube = (
     Vec<Vec<[f32; 3]>>,
 );
 
+/// Two bones blended 50/50 over the middle ring (LBS from the bind pose `pts`) under
+/// bending poses: skinning from any posed frame instead cannot reproduce the others.
 fn blended_tube(frames: usize) -> BlendedTube {
     let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
     let poses = bending_poses(b.len(), frames, 0.8);
