@@ -278,7 +278,11 @@ pub fn rig_motion(
     step("fit", &mut lap);
     (bones, st) = merge_rounds(bones, st, err, &sub.rest, &targets, o, scale);
     let mut poses = st.poses;
-    stabilise(&bones, &st.rest, &st.w, &targets, &mut poses);
+    stabilise(
+        &fit::Problem::new(&bones, &st.rest, &st.w),
+        &targets,
+        &mut poses,
+    );
     // Weights (and rest positions) of every element against the fitted, gauge-fixed poses
     // (the weights follow the poses, so the gauge fix costs no accuracy).
     let (w, rest) = {
@@ -304,7 +308,7 @@ pub fn rig_motion(
                 let w_sub = sub.weights(&w);
                 let pb = fit::Problem::new(&bones, &rest_sub, &w_sub);
                 poses = fit::fit_poses(&pb, &targets, &poses, &o.fit);
-                stabilise(&bones, &rest_sub, &w_sub, &targets, &mut poses);
+                stabilise(&pb, &targets, &mut poses);
             }
             cur = fit::fit_rest(&bones, &rest, &w, &all_targets, &poses);
             w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
@@ -445,16 +449,9 @@ pub fn rig_motion(
 
 /// Fixes the turns the data leaves free and re-fits frames whose keys jump, so the keys
 /// interpolate (see [`fit::canonical_gauge`] and [`fit::continuity_pass`]).
-fn stabilise(
-    bones: &Bones,
-    rest: &[DVec3],
-    w: &fit::Weights,
-    targets: &[&[[f32; 3]]],
-    poses: &mut [Pose],
-) {
-    fit::canonical_gauge(bones, w, poses);
-    let pb = fit::Problem::new(bones, rest, w);
-    fit::continuity_pass(&pb, targets, poses, 1e-3);
+fn stabilise(pb: &fit::Problem, targets: &[&[[f32; 3]]], poses: &mut [Pose]) {
+    fit::canonical_gauge(pb.bones, pb.weights, poses);
+    fit::continuity_pass(pb, targets, poses, 1e-3);
 }
 
 /// The elements the poses are fitted on: all of them, or an even spread when there are more.
