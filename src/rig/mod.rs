@@ -304,7 +304,7 @@ pub fn rig_motion(
         };
         for r in 0..rounds {
             if r > 0 {
-                let rest_sub: Vec<DVec3> = sub.idx.iter().map(|&i| cur[i]).collect();
+                let rest_sub = sub.rest_of(&cur);
                 let w_sub = sub.weights(&w);
                 let pb = fit::Problem::new(&bones, &rest_sub, &w_sub);
                 poses = fit::fit_poses(&pb, &targets, &poses, &o.fit);
@@ -320,7 +320,7 @@ pub fn rig_motion(
     // Held-out frames: poses interpolated between the fitted neighbours, then fitted
     // directly (same weights) for the rig itself.
     let w_sub = sub.weights(&w);
-    let rest_sub: Vec<DVec3> = sub.idx.iter().map(|&i| rest[i]).collect();
+    let rest_sub = sub.rest_of(&rest);
     let pb = fit::Problem::new(&bones, &rest_sub, &w_sub);
     let mut all: Vec<Option<Pose>> = vec![None; t_all];
     for (p, &f) in poses.iter().zip(&train) {
@@ -490,6 +490,10 @@ impl Subset {
     /// One frame restricted to the subset.
     fn frame(&self, frame: &[[f32; 3]]) -> Vec<[f32; 3]> {
         self.idx.iter().map(|&i| frame[i]).collect()
+    }
+    /// Rest positions of every element restricted to the subset.
+    fn rest_of(&self, rest: &[DVec3]) -> Vec<DVec3> {
+        self.idx.iter().map(|&i| rest[i]).collect()
     }
     /// Weight rows of the subset.
     fn weights(&self, w: &fit::Weights) -> fit::Weights {
