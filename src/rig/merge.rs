@@ -5,7 +5,9 @@
 //! is removed (its elements go to the parent bone, or to a sibling bone, which shares its
 //! pivot); an only child absorbs its parent bone
 //! (the parent joint goes, the bone now pivots at the grandparent); a root with a single
-//! child hands the root role to that child. Which merges to make is decided by the caller
+//! child hands the root role to that child. One move goes beyond single bones
+//! (`reattach`): a part hung below a chain of nearly empty bones moves up to an ancestor and
+//! the chain goes. Which merges to make is decided by the caller
 //! from the fitting error (`rig_motion` merges greedily while the RMSE stays within a
 //! tolerance of the unmerged fit, refining the pivots when a short refit alone misses it),
 //! so bones that move with their parent plus fitting noise merge too.
@@ -13,8 +15,8 @@
 use super::fit::{Bones, Weights};
 
 /// A merge: the new skeleton, for each old bone the new bone its elements go to, and the
-/// removed joint.
-pub type Merge = (Bones, Vec<usize>, usize);
+/// removed joints.
+pub type Merge = (Bones, Vec<usize>, Vec<usize>);
 
 /// The merges that bone `j` allows, whatever its motion: a leaf joins its parent or a
 /// sibling (a bone with the same pivot), an only child absorbs its (non-root) parent, a
@@ -43,14 +45,41 @@ pub fn merges_at(b: &Bones, j: usize) -> Vec<Merge> {
     };
     plans
         .into_iter()
-        .filter_map(|(gone, heir, reparent)| apply(b, gone, heir, reparent))
+        .filter_map(|(gone, heir, reparent)| apply(b, &[gone], heir, reparent))
         .collect()
 }
 
-/// Removes joint `gone`, hands its elements to `heir` and reparents one bone.
+/// Bone `j` moved from its parent to `target` (any bone outside j's subtree), with the
+/// bones on the old path above it that `weak` marks and that carry no other child removed
+/// (their elements go to the first bone kept above them). Such a chain of nearly empty bones
+/// holds a part on the wrong branch (a torso hung from an arm through bones that undo the
+/// arm's swing); the part belongs where it turns. `None` when no bone would go or `target`
+/// lies below `j`.
+pub fn reattach(b: &Bones, j: usize, target: usize, weak: &[bool]) -> Option<Merge> {
+    let mut up = Some(target);
+    while let Some(x) = up {
+        if x == j {
+            return None;
+        }
+        up = b.parents[x];
+    }
+    let children = b.children();
+    let mut gone = Vec::new();
+    let mut c = b.parents.get(j).copied().flatten()?;
+    while c != target && weak[c] && children[c].len() == 1 {
+        gone.push(c);
+        c = b.parents[c]?;
+    }
+    if gone.is_empty() {
+        return None;
+    }
+    apply(b, &gone, c, Some((j, Some(target))))
+}
+
+/// Removes the joints `gone`, hands their elements to `heir` and reparents one bone.
 fn apply(
     b: &Bones,
-    gone: usize,
+    gone: &[usize],
     heir: usize,
     reparent: Option<(usize, Option<usize>)>,
 ) -> Option<Merge> {
@@ -59,44 +88,43 @@ fn apply(
     if let Some((c, np)) = reparent {
         parents[c] = np;
     }
-    // Children of a removed leaf: none; of a removed parent: only the reparented one.
-    let keep: Vec<usize> = (0..n).filter(|&k| k != gone).collect();
-    let mut new_index = vec![usize::MAX; n];
-    for (ni, &k) in keep.iter().enumerate() {
-        new_index[k] = ni;
-    }
-    // A new root must come first: rotate the order if the heir became the root.
-    let mut order: Vec<usize> = keep;
-    if parents[heir].is_none() {
-        order.retain(|&k| k != heir);
-        order.insert(0, heir);
-        for (ni, &k) in order.iter().enumerate() {
-            new_index[k] = ni;
+    // Parents first, otherwise the old order (a reattached bone may now hang from a bone
+    // that came after it; a new root moves to the front).
+    let keep: Vec<usize> = (0..n).filter(|k| !gone.contains(k)).collect();
+    let mut placed = vec![false; n];
+    let mut order: Vec<usize> = Vec::with_capacity(keep.len());
+    while order.len() < keep.len() {
+        let before = order.len();
+        for &k in &keep {
+            if !placed[k] && parents[k].is_none_or(|p| placed[p]) {
+                placed[k] = true;
+                order.push(k);
+            }
         }
+        if order.len() == before {
+            return None; // a removed joint still had a child, or a cycle
+        }
+    }
+    let mut new_index = vec![usize::MAX; n];
+    for (ni, &k) in order.iter().enumerate() {
+        new_index[k] = ni;
     }
     let new_parents: Vec<Option<usize>> = order
         .iter()
         .map(|&k| parents[k].map(|p| new_index[p]))
         .collect();
-    // Parents must still precede children; holds because removed joints only shorten
-    // chains and a new root moves to the front.
-    if new_parents
-        .iter()
-        .enumerate()
-        .any(|(i, p)| p.is_some_and(|p| p >= i))
-    {
-        return None;
-    }
     let joints = order.iter().map(|&k| b.joints[k]).collect();
     let mut map: Vec<usize> = (0..n).map(|k| new_index[k]).collect();
-    map[gone] = new_index[heir];
+    for &g in gone {
+        map[g] = new_index[heir];
+    }
     Some((
         Bones {
             parents: new_parents,
             joints,
         },
         map,
-        gone,
+        gone.to_vec(),
     ))
 }
 

@@ -5,7 +5,8 @@
 //! candidate nodes (`candidates`, or the caller's nodes) -> RigGS skeleton (`skeleton`) ->
 //! alternating pose / weight fit (`fit`) with pivots refined from the motion -> splits of
 //! the worst-fitting bones (`split`: joints the medial skeleton missed) -> merge of bones
-//! without relative motion (`merge`) -> final fit -> poses for the held-out frames.
+//! without relative motion and reattachment of parts hung on the wrong branch (`merge`) ->
+//! final fit -> poses for the held-out frames.
 
 pub mod candidates;
 pub mod fit;
@@ -604,47 +605,11 @@ fn merge_rounds(
     // rotation drifted where their support is small, which opens further merges.
     for _ in 0..o.merge_rounds.max(1) {
         let mut merged = false;
-        loop {
-            let best = (0..bones.len())
-                .into_par_iter()
-                .flat_map_iter(|j| merge::merges_at(&bones, j))
-                .map(|(nb, map, gone)| {
-                    let s2 = fit::Fit {
-                        poses: remap_poses(&bones, &nb, &map, gone, &st.poses),
-                        w: merge::remap_weights(&st.w, &map),
-                        rest: st.rest.clone(),
-                    };
-                    (s2.rmse(&nb, targets), nb, s2)
-                })
-                .min_by(|a, b| a.0.total_cmp(&b.0));
-            let Some((e, nb, s2)) = best else { break };
-            if e <= limit {
-                (bones, st) = (nb, s2);
-                merged = true;
-                continue;
-            }
-            // Carried-over poses overstate the cost of a merge; a short refit decides.
-            let s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s2, 1);
-            if s3.rmse(&nb, targets) <= limit {
-                (bones, st) = (nb, s3);
-                merged = true;
-                continue;
-            }
-            if !o.refine_joints {
-                break;
-            }
-            // The removed joint may have stood in for a misplaced pivot (a chain of bones
-            // with no elements of their own lets the next pivot slide): let the remaining
-            // pivots move to where the motion puts them before deciding.
-            let nr = fit::refine_joints(&nb, &s3.rest, &s3.w, targets);
-            if nr.joints == nb.joints {
-                break; // nothing moved: the refit would repeat the one above
-            }
-            let s4 = fit::fit_warm(&nr, x0, targets, &o.fit, scale, s3, 1);
-            if s4.rmse(&nr, targets) > limit {
-                break;
-            }
-            (bones, st) = (nr, s4);
+        // Single merges first; when none is left, a part hung on the wrong branch may move.
+        while let Some((nb, s2)) = best_merge(&bones, &st, limit, x0, targets, o, scale)
+            .or_else(|| reattach_pass(&bones, &st, limit, x0, targets, o, scale))
+        {
+            (bones, st) = (nb, s2);
             merged = true;
         }
         if !merged {
@@ -655,15 +620,196 @@ fn merge_rounds(
     (bones, st)
 }
 
+/// The structural merge that raises the error least, if it (after a short refit, and
+/// refined pivots if need be) stays within `limit`.
+fn best_merge(
+    bones: &Bones,
+    st: &fit::Fit,
+    limit: f64,
+    x0: &[DVec3],
+    targets: &[&[[f32; 3]]],
+    o: &RigOptions,
+    scale: f64,
+) -> Option<(Bones, fit::Fit)> {
+    let (e, nb, s2) = (0..bones.len())
+        .into_par_iter()
+        .flat_map_iter(|j| merge::merges_at(bones, j))
+        .map(|(nb, map, gone)| {
+            let s2 = fit::Fit {
+                poses: remap_poses(bones, &nb, &map, &gone, &st.poses),
+                w: merge::remap_weights(&st.w, &map),
+                rest: st.rest.clone(),
+            };
+            (s2.rmse(&nb, targets), nb, s2)
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))?;
+    if e <= limit {
+        return Some((nb, s2));
+    }
+    // Carried-over poses overstate the cost of a merge; a short refit decides.
+    let s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s2, 1);
+    if s3.rmse(&nb, targets) <= limit {
+        return Some((nb, s3));
+    }
+    if !o.refine_joints {
+        return None;
+    }
+    // The removed joint may have stood in for a misplaced pivot (a chain of bones with no
+    // elements of their own lets the next pivot slide): let the remaining pivots move to
+    // where the motion puts them before deciding.
+    let nr = fit::refine_joints(&nb, &s3.rest, &s3.w, targets);
+    if nr.joints == nb.joints {
+        return None; // nothing moved: the refit would repeat the one above
+    }
+    let s4 = fit::fit_warm(&nr, x0, targets, &o.fit, scale, s3, 1);
+    (s4.rmse(&nr, targets) <= limit).then_some((nr, s4))
+}
+
+/// A bone's support below this fraction of the mean marks it weak (see [`merge::reattach`]).
+const WEAK_SUPPORT: f64 = 0.05;
+
+/// Reattachments tried per merge round, best-ranked first.
+const REATTACH_TRIES: usize = 3;
+
+/// A reattachment whose first refit ends within this factor of the limit gets a second.
+const REATTACH_NEAR: f64 = 2.0;
+
+/// Tries moving parts hung below chains of weak bones to the bone they turn against; the
+/// first whose refit, with refined pivots, meets `limit` is made. CesiumMan: 29 -> 25 joints
+/// at the same RMSE; RiggedFigure 8 -> 5 (its torso hung from an arm).
+fn reattach_pass(
+    bones: &Bones,
+    st: &fit::Fit,
+    limit: f64,
+    x0: &[DVec3],
+    targets: &[&[[f32; 3]]],
+    o: &RigOptions,
+    scale: f64,
+) -> Option<(Bones, fit::Fit)> {
+    let n = bones.len();
+    let mut support = vec![0.0; n];
+    for (b, w) in st.w.bone.iter().zip(&st.w.w) {
+        support[*b as usize] += *w;
+    }
+    let mean = support.iter().sum::<f64>() / n as f64;
+    let weak: Vec<bool> = support.iter().map(|s| *s < WEAK_SUPPORT * mean).collect();
+    // Bones hanging from a weak bone, against every strong bone outside their subtree (a
+    // weak bone's own motion says nothing), and against a weak root at the chain's top.
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .filter(|&j| bones.parents[j].is_some_and(|p| weak[p]))
+        .flat_map(|j| (0..n).filter(|&a| !weak[a]).map(move |a| (j, a)))
+        .collect();
+    let g: Vec<Vec<math::Rigid>> = st
+        .poses
+        .par_iter()
+        .map(|p| fit::globals(bones, p))
+        .collect();
+    let subtree = subtree_support(bones, &support);
+    let children = bones.children();
+    let mut cands: Vec<(f64, merge::Merge)> = pairs
+        .into_par_iter()
+        .chain((0..n).into_par_iter().filter_map(|j| {
+            let mut c = bones.parents[j]?;
+            while weak[c] && bones.parents[c].is_some() {
+                c = bones.parents[c]?;
+            }
+            weak[c].then_some((j, c))
+        }))
+        .filter_map(|(j, a)| {
+            let (mut nb, map, gone) = merge::reattach(bones, j, a, &weak)?;
+            let (misfit, pivot) = pivot_misfit(&g, j, a, bones.pivot(j));
+            // A leaf's joint is no one's pivot yet: put it where the part turns.
+            if children[a].is_empty() && pivot.is_finite() {
+                nb.joints[map[a]] = pivot;
+            }
+            Some((misfit * subtree[j], (nb, map, gone)))
+        })
+        .collect();
+    cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (_, (nb, map, gone)) in cands.into_iter().take(REATTACH_TRIES) {
+        let s2 = fit::Fit {
+            poses: remap_poses(bones, &nb, &map, &gone, &st.poses),
+            w: merge::remap_weights(&st.w, &map),
+            rest: st.rest.clone(),
+        };
+        // The part now turns about another joint: pivots from the motion first (the rigid
+        // fits they come from need no poses), then up to two refits decide; the second only
+        // for a near miss (most misses are far off, and a move needs more settling than a
+        // single merge: RiggedFigure's torso ends at 1.03-1.05x the limit after one).
+        let nb = if o.refine_joints {
+            fit::refine_joints(&nb, &s2.rest, &s2.w, targets)
+        } else {
+            nb
+        };
+        let mut s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s2, 1);
+        for pass in 0..2 {
+            let e = s3.rmse(&nb, targets);
+            if e <= limit {
+                return Some((nb, s3));
+            }
+            if pass == 1 || e > REATTACH_NEAR * limit {
+                break;
+            }
+            s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s3, 1);
+        }
+    }
+    None
+}
+
+/// Weight of each bone's subtree.
+fn subtree_support(b: &Bones, support: &[f64]) -> Vec<f64> {
+    let mut s = support.to_vec();
+    for j in (0..b.len()).rev() {
+        if let Some(p) = b.parents[j] {
+            s[p] += s[j];
+        }
+    }
+    s
+}
+
+/// The rest point that fits best as a fixed pivot between bones `j` and `a` (nearest `near`
+/// along directions the motion leaves free), and the mean squared distance, over the frames,
+/// between where the two carry it: zero when j turns against a about a point.
+fn pivot_misfit(g: &[Vec<math::Rigid>], j: usize, a: usize, near: DVec3) -> (f64, DVec3) {
+    let (mut ata, mut atb) = (glam::DMat3::ZERO, DVec3::ZERO);
+    let rows: Vec<(glam::DMat3, DVec3)> = g
+        .iter()
+        .map(|f| {
+            let m = glam::DMat3::from_quat(f[j].r) - glam::DMat3::from_quat(f[a].r);
+            (m, f[j].t - f[a].t)
+        })
+        .collect();
+    for (m, d) in &rows {
+        ata += m.transpose() * *m;
+        atb -= m.transpose() * *d;
+    }
+    // A hinge leaves its axis free: a small ridge picks the point on it nearest `near`.
+    let tr = ata.x_axis.x + ata.y_axis.y + ata.z_axis.z;
+    let ridge = 1e-6 * tr + 1e-300;
+    let p =
+        (ata + glam::DMat3::from_diagonal(DVec3::splat(ridge))).inverse() * (atb + near * ridge);
+    let sum: f64 = rows
+        .iter()
+        .map(|(m, d)| (*m * p + *d).length_squared())
+        .sum();
+    (sum / g.len().max(1) as f64, p)
+}
+
 /// Carries poses over a merge: world transforms of the kept bones stay, locals are re-derived.
-fn remap_poses(old: &Bones, new: &Bones, map: &[usize], gone: usize, poses: &[Pose]) -> Vec<Pose> {
+fn remap_poses(
+    old: &Bones,
+    new: &Bones,
+    map: &[usize],
+    gone: &[usize],
+    poses: &[Pose],
+) -> Vec<Pose> {
     poses
         .iter()
         .map(|p| {
             let g = fit::globals(old, p);
             let mut ng = vec![math::Rigid::IDENTITY; new.len()];
             for (k, gk) in g.iter().enumerate() {
-                if k != gone {
+                if !gone.contains(&k) {
                     ng[map[k]] = *gk;
                 }
             }

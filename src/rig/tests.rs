@@ -333,8 +333,16 @@ fn scene_scale_does_not_change_the_relative_error_or_the_joints() {
     let (_, seq) = tube_sequence(&bending_poses(3, 12, 0.8));
     let o = super::RigOptions::default();
     let base = super::rig_motion(&seq, None, None, None, &o).unwrap();
+    eprintln!(
+        "DBG base {} {} {:?}",
+        base.metrics.joints, base.metrics.rmse_pct, base.rig.skeleton.parents
+    );
     for s in [1e-3f32, 1e4] {
         let r = super::rig_motion(&scaled(&seq, s), None, None, None, &o).unwrap();
+        eprintln!(
+            "DBG {s} {} {} {:?}",
+            r.metrics.joints, r.metrics.rmse_pct, r.rig.skeleton.parents
+        );
         // f32 rounding already changes the candidate skeleton (41-48 joints before
         // merging), so a merge on the edge of the tolerance may go either way.
         assert!(
@@ -694,7 +702,7 @@ fn a_leaf_may_merge_into_its_sibling() {
         .iter()
         .find(|(_, map, _)| map[2] == map[3])
         .expect("a sibling merge");
-    assert_eq!(*gone, 2);
+    assert_eq!(*gone, vec![2]);
     assert_eq!(nb.parents, vec![None, Some(0), Some(1)]);
     assert_eq!(nb.joints[map[3]], b.joints[3]);
 }
@@ -856,4 +864,127 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     };
     let (kept, _) = super::merge_rounds(cand, st, err, &pts, &frames, &fixed, diag);
     assert!(kept.len() >= 3, "{} joints without refinement", kept.len());
+}
+
+#[test]
+fn a_reattachment_moves_a_bone_up_and_drops_the_weak_chain_above_it() {
+    // 0 -> 1 -> 2 -> 3 -> 4 with 2 and 3 weak: bone 4 goes to 0, 2 and 3 go, 1 stays.
+    let b = Bones {
+        parents: vec![None, Some(0), Some(1), Some(2), Some(3)],
+        joints: (0..5).map(|i| DVec3::X * i as f64).collect(),
+    };
+    let weak = [false, false, true, true, false];
+    let (nb, map, mut gone) = super::merge::reattach(&b, 4, 0, &weak).expect("a reattachment");
+    gone.sort_unstable();
+    assert_eq!(gone, vec![2, 3]);
+    assert_eq!(nb.parents, vec![None, Some(0), Some(0)]);
+    assert_eq!(nb.joints[map[4]], b.joints[4]);
+    assert_eq!(
+        (map[2], map[3]),
+        (1, 1),
+        "the weak bones' elements go to the bone above them"
+    );
+    // Up to the strong parent of the chain only: the chain goes, the bone hangs from 1.
+    let (nb, _, _) = super::merge::reattach(&b, 4, 1, &weak).expect("a chain merge");
+    assert_eq!(nb.parents, vec![None, Some(0), Some(1)]);
+    // Onto another branch that comes later in the order: parents still come first.
+    let mut forked = b.clone();
+    forked.parents.push(Some(0));
+    forked.joints.push(DVec3::Y);
+    let (nb, map, _) =
+        super::merge::reattach(&forked, 4, 5, &[false, false, true, true, false, false])
+            .expect("a move across branches");
+    assert_eq!(nb.parents[map[4]], Some(map[5]));
+    assert!(nb
+        .parents
+        .iter()
+        .enumerate()
+        .all(|(i, p)| p.is_none_or(|p| p < i)));
+    assert!(
+        super::merge::reattach(&b, 1, 4, &weak).is_none(),
+        "not below itself"
+    );
+    // Nothing weak between the bone and the ancestor: no move.
+    assert!(super::merge::reattach(&b, 4, 0, &[false; 5]).is_none());
+    // A weak bone with a second child stays, and then nothing goes.
+    let mut branched = b.clone();
+    branched.parents.push(Some(3));
+    branched.joints.push(DVec3::Y);
+    assert!(
+        super::merge::reattach(&branched, 4, 0, &[false, false, true, true, false, false])
+            .is_none()
+    );
+}
+
+#[test]
+fn a_part_hung_on_the_wrong_branch_is_reattached_where_it_turns() {
+    // A torso at the origin with an arm along +x and a leg along -y, each turning about the
+    // origin. The candidate skeleton hangs the leg below the arm's tip through two bones
+    // with no elements, which let the leg's pivot follow it; no merge of single bones can
+    // remove them (each leaves the leg turning about a point on the arm's branch).
+    let gt = Bones {
+        parents: vec![None, Some(0), Some(0)],
+        joints: vec![DVec3::ZERO, DVec3::X, -DVec3::Y],
+    };
+    let mut pts = Vec::new();
+    let mut bone = Vec::new();
+    for (a, b, c) in (0..27).map(|i| (i % 3, (i / 3) % 3, i / 9)) {
+        pts.push(DVec3::new(a as f64 - 1.0, b as f64 - 1.0, c as f64 - 1.0) * 0.1);
+        bone.push(0);
+    }
+    for i in 0..40 {
+        let (along, phi) = (0.2 + 0.7 * (i / 4) as f64 / 9.0, (i % 4) as f64 * 1.5708);
+        let (u, w) = (0.05 * phi.cos(), 0.05 * phi.sin());
+        pts.push(DVec3::new(along, u, w));
+        bone.push(1);
+        pts.push(DVec3::new(u, -along, w));
+        bone.push(2);
+    }
+    let poses: Vec<Pose> = (0..16)
+        .map(|f| {
+            let s = f as f64 / 16.0 * std::f64::consts::TAU;
+            Pose {
+                local: vec![
+                    DQuat::from_rotation_y(0.1 * s.sin()),
+                    DQuat::from_rotation_z(0.8 * s.sin()),
+                    DQuat::from_rotation_x(0.6 * (s + 1.0).sin()),
+                ],
+                tau: DVec3::new(0.05 * s.cos(), 0.0, 0.0),
+            }
+        })
+        .collect();
+    let seq = skin_rigid(&gt, &pts, &bone, &poses, 1.0 / 24.0);
+    let frames = frames_of(&seq);
+    let cand = Bones {
+        parents: vec![None, Some(0), Some(1), Some(2), Some(3)],
+        joints: vec![
+            DVec3::ZERO,
+            DVec3::X,
+            DVec3::new(0.6, -0.5, 0.0),
+            DVec3::new(0.05, -0.15, 0.0),
+            -DVec3::Y,
+        ],
+    };
+    let diag = 2.0;
+    let o = super::RigOptions::default();
+    // The candidate fit: each part on its own bone, the poses fitted through the chain.
+    let leg_on_chain: Vec<usize> = bone.iter().map(|&j| if j == 2 { 4 } else { j }).collect();
+    let w = hard_weights(&leg_on_chain);
+    let pb = fit::Problem::new(&cand, &pts, &w);
+    let poses = fit::fit_poses(&pb, &frames, &vec![Pose::identity(5); frames.len()], &o.fit);
+    let st = fit::Fit {
+        w,
+        poses,
+        rest: pts.clone(),
+    };
+    let err = st.rmse(&cand, &frames);
+    let (merged, sm) = super::merge_rounds(cand, st, err, &pts, &frames, &o, diag);
+    let e = sm.rmse(&merged, &frames);
+    assert_eq!(merged.len(), 3, "{:?}", merged.parents);
+    let leg = sm.w.dominant(pts.len() - 1);
+    assert_eq!(merged.parents[leg], Some(0), "the leg hangs from the torso");
+    assert!(
+        e <= err * (1.0 + o.merge_rel) + o.merge_tol * diag,
+        "{e} vs {err}"
+    );
 }
