@@ -675,8 +675,8 @@ const REATTACH_TRIES: usize = 3;
 const REATTACH_NEAR: f64 = 2.0;
 
 /// Tries moving parts hung below chains of weak bones to the bone they turn against; the
-/// first whose refit, with refined pivots, meets `limit` is made. CesiumMan: 29 -> 25 joints
-/// at the same RMSE; RiggedFigure 8 -> 5 (its torso hung from an arm).
+/// first whose refit, with refined pivots, meets `limit` is made. CesiumMan: 29 -> 27 joints,
+/// 0.119 -> 0.106 %; RiggedFigure 8 -> 5 (its torso hung from an arm).
 fn reattach_pass(
     bones: &Bones,
     st: &fit::Fit,
