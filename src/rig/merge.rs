@@ -6,7 +6,7 @@
 //! pivot); an only child absorbs its parent bone
 //! (the parent joint goes, the bone now pivots at the grandparent); a root with a single
 //! child hands the root role to that child. One move goes beyond single bones
-//! (`reattach`): a part hung below a chain of nearly empty bones moves up to an ancestor and
+//! (`reattach`): a part hung below a chain of nearly empty bones moves to another bone and
 //! the chain goes. Which merges to make is decided by the caller
 //! from the fitting error (`rig_motion` merges greedily while the RMSE stays within a
 //! tolerance of the unmerged fit, refining the pivots when a short refit alone misses it),

@@ -589,8 +589,9 @@ fn split_rounds(
     (bones, st, err)
 }
 
-/// Greedy merging: the structurally allowed merge that raises the error least, while the
-/// error stays within the tolerance of the unmerged fit `err`; then a warm refit, in rounds.
+/// Greedy merging: the structurally allowed merge that raises the error least (or, when none
+/// is left, a reattachment), while the error stays within the tolerance of the unmerged fit
+/// `err`; then a warm refit, in rounds.
 fn merge_rounds(
     mut bones: Bones,
     mut st: fit::Fit,
@@ -668,7 +669,7 @@ fn best_merge(
 /// A bone's support below this fraction of the mean marks it weak (see [`merge::reattach`]).
 const WEAK_SUPPORT: f64 = 0.05;
 
-/// Reattachments tried per merge round, best-ranked first.
+/// Reattachments tried per pass, best-ranked first.
 const REATTACH_TRIES: usize = 3;
 
 /// A reattachment whose first refit ends within this factor of the limit gets a second.
@@ -718,8 +719,9 @@ fn reattach_pass(
         .filter_map(|(j, a)| {
             let (mut nb, map, gone) = merge::reattach(bones, j, a, &weak)?;
             let (misfit, pivot) = pivot_misfit(&g, j, a, bones.pivot(j));
-            // A leaf's joint is no one's pivot yet: put it where the part turns.
-            if children[a].is_empty() && pivot.is_finite() {
+            // A leaf's joint is no one's pivot yet: put it where the part turns (unless the
+            // motion puts that point off the object, as a near translation would).
+            if children[a].is_empty() && (pivot - bones.joints[a]).length() <= scale {
                 nb.joints[map[a]] = pivot;
             }
             Some((misfit * subtree[j], (nb, map, gone)))
