@@ -601,14 +601,21 @@ fn merge_rounds(
     o: &RigOptions,
     scale: f64,
 ) -> (Bones, fit::Fit) {
-    let limit = err * (1.0 + o.merge_rel) + o.merge_tol * scale;
+    let search = MergeSearch {
+        limit: err * (1.0 + o.merge_rel) + o.merge_tol * scale,
+        x0,
+        targets,
+        o,
+        scale,
+    };
     // Rounds of merges, each followed by a warm refit: the refit re-solves bones whose
     // rotation drifted where their support is small, which opens further merges.
     for _ in 0..o.merge_rounds.max(1) {
         let mut merged = false;
         // Single merges first; when none is left, a part hung on the wrong branch may move.
-        while let Some((nb, s2)) = best_merge(&bones, &st, limit, x0, targets, o, scale)
-            .or_else(|| reattach_pass(&bones, &st, limit, x0, targets, o, scale))
+        while let Some((nb, s2)) = search
+            .best_merge(&bones, &st)
+            .or_else(|| search.reattach(&bones, &st))
         {
             (bones, st) = (nb, s2);
             merged = true;
@@ -616,54 +623,28 @@ fn merge_rounds(
         if !merged {
             break;
         }
-        st = fit::fit_warm(&bones, x0, targets, &o.fit, scale, st, o.refine_iters);
+        st = search.refit(&bones, st, o.refine_iters);
     }
     (bones, st)
 }
 
-/// The structural merge that raises the error least, if it (after a short refit, and
-/// refined pivots if need be) stays within `limit`.
-fn best_merge(
-    bones: &Bones,
-    st: &fit::Fit,
+/// What the merge search holds fixed: the error limit, the rest positions and targets of
+/// the pose subset, the options and the scene scale.
+struct MergeSearch<'a> {
     limit: f64,
-    x0: &[DVec3],
-    targets: &[&[[f32; 3]]],
-    o: &RigOptions,
+    x0: &'a [DVec3],
+    targets: &'a [&'a [[f32; 3]]],
+    o: &'a RigOptions,
     scale: f64,
-) -> Option<(Bones, fit::Fit)> {
-    let (e, nb, s2) = (0..bones.len())
-        .into_par_iter()
-        .flat_map_iter(|j| merge::merges_at(bones, j))
-        .map(|(nb, map, gone)| {
-            let s2 = fit::Fit {
-                poses: remap_poses(bones, &nb, &map, &gone, &st.poses),
-                w: merge::remap_weights(&st.w, &map),
-                rest: st.rest.clone(),
-            };
-            (s2.rmse(&nb, targets), nb, s2)
-        })
-        .min_by(|a, b| a.0.total_cmp(&b.0))?;
-    if e <= limit {
-        return Some((nb, s2));
+}
+
+/// The fit carried over a merge: world transforms of the kept bones, weights on the new bones.
+fn carry_over(bones: &Bones, st: &fit::Fit, (nb, map, gone): &merge::Merge) -> fit::Fit {
+    fit::Fit {
+        poses: remap_poses(bones, nb, map, gone, &st.poses),
+        w: merge::remap_weights(&st.w, map),
+        rest: st.rest.clone(),
     }
-    // Carried-over poses overstate the cost of a merge; a short refit decides.
-    let s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s2, 1);
-    if s3.rmse(&nb, targets) <= limit {
-        return Some((nb, s3));
-    }
-    if !o.refine_joints {
-        return None;
-    }
-    // The removed joint may have stood in for a misplaced pivot (a chain of bones with no
-    // elements of their own lets the next pivot slide): let the remaining pivots move to
-    // where the motion puts them before deciding.
-    let nr = fit::refine_joints(&nb, &s3.rest, &s3.w, targets);
-    if nr.joints == nb.joints {
-        return None; // nothing moved: the refit would repeat the one above
-    }
-    let s4 = fit::fit_warm(&nr, x0, targets, &o.fit, scale, s3, 1);
-    (s4.rmse(&nr, targets) <= limit).then_some((nr, s4))
 }
 
 /// A bone's support below this fraction of the mean marks it weak (see [`merge::reattach`]).
@@ -675,87 +656,120 @@ const REATTACH_TRIES: usize = 3;
 /// A reattachment whose first refit ends within this factor of the limit gets a second.
 const REATTACH_NEAR: f64 = 2.0;
 
-/// Tries moving parts hung below chains of weak bones to the bone they turn against; the
-/// first whose refit, with refined pivots, meets `limit` is made. CesiumMan: 29 -> 27 joints,
-/// 0.119 -> 0.106 %; RiggedFigure 8 -> 5 (its torso hung from an arm).
-fn reattach_pass(
-    bones: &Bones,
-    st: &fit::Fit,
-    limit: f64,
-    x0: &[DVec3],
-    targets: &[&[[f32; 3]]],
-    o: &RigOptions,
-    scale: f64,
-) -> Option<(Bones, fit::Fit)> {
-    let n = bones.len();
-    let mut support = vec![0.0; n];
-    for (b, w) in st.w.bone.iter().zip(&st.w.w) {
-        support[*b as usize] += *w;
+impl MergeSearch<'_> {
+    /// `iters` outer iterations of the warm fit.
+    fn refit(&self, b: &Bones, st: fit::Fit, iters: usize) -> fit::Fit {
+        fit::fit_warm(b, self.x0, self.targets, &self.o.fit, self.scale, st, iters)
     }
-    let mean = support.iter().sum::<f64>() / n as f64;
-    let weak: Vec<bool> = support.iter().map(|s| *s < WEAK_SUPPORT * mean).collect();
-    // Bones hanging from a weak bone, against every strong bone outside their subtree (a
-    // weak bone's own motion says nothing), and against a weak root at the chain's top.
-    let pairs: Vec<(usize, usize)> = (0..n)
-        .filter(|&j| bones.parents[j].is_some_and(|p| weak[p]))
-        .flat_map(|j| (0..n).filter(|&a| !weak[a]).map(move |a| (j, a)))
-        .collect();
-    let g: Vec<Vec<math::Rigid>> = st
-        .poses
-        .par_iter()
-        .map(|p| fit::globals(bones, p))
-        .collect();
-    let subtree = subtree_support(bones, &support);
-    let children = bones.children();
-    let mut cands: Vec<(f64, merge::Merge)> = pairs
-        .into_par_iter()
-        .chain((0..n).into_par_iter().filter_map(|j| {
-            let mut c = bones.parents[j]?;
-            while weak[c] && bones.parents[c].is_some() {
-                c = bones.parents[c]?;
-            }
-            weak[c].then_some((j, c))
-        }))
-        .filter_map(|(j, a)| {
-            let (mut nb, map, gone) = merge::reattach(bones, j, a, &weak)?;
-            let (misfit, pivot) = pivot_misfit(&g, j, a, bones.pivot(j));
-            // A leaf's joint is no one's pivot yet: put it where the part turns (unless the
-            // motion puts that point off the object, as a near translation would).
-            if children[a].is_empty() && (pivot - bones.joints[a]).length() <= scale {
-                nb.joints[map[a]] = pivot;
-            }
-            Some((misfit * subtree[j], (nb, map, gone)))
-        })
-        .collect();
-    cands.sort_by(|a, b| a.0.total_cmp(&b.0));
-    for (_, (nb, map, gone)) in cands.into_iter().take(REATTACH_TRIES) {
-        let s2 = fit::Fit {
-            poses: remap_poses(bones, &nb, &map, &gone, &st.poses),
-            w: merge::remap_weights(&st.w, &map),
-            rest: st.rest.clone(),
-        };
-        // The part now turns about another joint: pivots from the motion first (the rigid
-        // fits they come from need no poses), then up to two refits decide; the second only
-        // for a near miss (most misses are far off, and a move needs more settling than a
-        // single merge: RiggedFigure's torso ends at 1.03-1.05x the limit after one).
-        let nb = if o.refine_joints {
-            fit::refine_joints(&nb, &s2.rest, &s2.w, targets)
-        } else {
-            nb
-        };
-        let mut s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s2, 1);
-        for pass in 0..2 {
-            let e = s3.rmse(&nb, targets);
-            if e <= limit {
-                return Some((nb, s3));
-            }
-            if pass == 1 || e > REATTACH_NEAR * limit {
-                break;
-            }
-            s3 = fit::fit_warm(&nb, x0, targets, &o.fit, scale, s3, 1);
+
+    /// True when the fit stays within the limit.
+    fn within(&self, b: &Bones, st: &fit::Fit) -> bool {
+        st.rmse(b, self.targets) <= self.limit
+    }
+
+    /// The structural merge that raises the error least, if it (after a short refit, and
+    /// refined pivots if need be) stays within the limit.
+    fn best_merge(&self, bones: &Bones, st: &fit::Fit) -> Option<(Bones, fit::Fit)> {
+        let (e, nb, s2) = (0..bones.len())
+            .into_par_iter()
+            .flat_map_iter(|j| merge::merges_at(bones, j))
+            .map(|m| {
+                let s2 = carry_over(bones, st, &m);
+                (s2.rmse(&m.0, self.targets), m.0, s2)
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))?;
+        if e <= self.limit {
+            return Some((nb, s2));
         }
+        // Carried-over poses overstate the cost of a merge; a short refit decides.
+        let s3 = self.refit(&nb, s2, 1);
+        if self.within(&nb, &s3) {
+            return Some((nb, s3));
+        }
+        if !self.o.refine_joints {
+            return None;
+        }
+        // The removed joint may have stood in for a misplaced pivot (a chain of bones with no
+        // elements of their own lets the next pivot slide): let the remaining pivots move to
+        // where the motion puts them before deciding.
+        let nr = fit::refine_joints(&nb, &s3.rest, &s3.w, self.targets);
+        if nr.joints == nb.joints {
+            return None; // nothing moved: the refit would repeat the one above
+        }
+        let s4 = self.refit(&nr, s3, 1);
+        self.within(&nr, &s4).then_some((nr, s4))
     }
-    None
+    /// Tries moving parts hung below chains of weak bones to the bone they turn against; the
+    /// first whose refit, with refined pivots, meets the limit is made. CesiumMan: 29 -> 27 joints,
+    /// 0.119 -> 0.106 %; RiggedFigure 8 -> 5 (its torso hung from an arm).
+    fn reattach(&self, bones: &Bones, st: &fit::Fit) -> Option<(Bones, fit::Fit)> {
+        let n = bones.len();
+        let mut support = vec![0.0; n];
+        for (b, w) in st.w.bone.iter().zip(&st.w.w) {
+            support[*b as usize] += *w;
+        }
+        let mean = support.iter().sum::<f64>() / n as f64;
+        let weak: Vec<bool> = support.iter().map(|s| *s < WEAK_SUPPORT * mean).collect();
+        // Bones hanging from a weak bone, against every strong bone outside their subtree (a
+        // weak bone's own motion says nothing), and against a weak root at the chain's top.
+        let pairs: Vec<(usize, usize)> = (0..n)
+            .filter(|&j| bones.parents[j].is_some_and(|p| weak[p]))
+            .flat_map(|j| (0..n).filter(|&a| !weak[a]).map(move |a| (j, a)))
+            .collect();
+        let g: Vec<Vec<math::Rigid>> = st
+            .poses
+            .par_iter()
+            .map(|p| fit::globals(bones, p))
+            .collect();
+        let subtree = subtree_support(bones, &support);
+        let children = bones.children();
+        let mut cands: Vec<(f64, merge::Merge)> = pairs
+            .into_par_iter()
+            .chain((0..n).into_par_iter().filter_map(|j| {
+                let mut c = bones.parents[j]?;
+                while weak[c] && bones.parents[c].is_some() {
+                    c = bones.parents[c]?;
+                }
+                weak[c].then_some((j, c))
+            }))
+            .filter_map(|(j, a)| {
+                let (mut nb, map, gone) = merge::reattach(bones, j, a, &weak)?;
+                let (misfit, pivot) = pivot_misfit(&g, j, a, bones.pivot(j));
+                // A leaf's joint is no one's pivot yet: put it where the part turns (unless the
+                // motion puts that point off the object, as a near translation would).
+                if children[a].is_empty() && (pivot - bones.joints[a]).length() <= self.scale {
+                    nb.joints[map[a]] = pivot;
+                }
+                Some((misfit * subtree[j], (nb, map, gone)))
+            })
+            .collect();
+        cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (_, m) in cands.into_iter().take(REATTACH_TRIES) {
+            let s2 = carry_over(bones, st, &m);
+            let nb = m.0;
+            // The part now turns about another joint: pivots from the motion first (the rigid
+            // fits they come from need no poses), then up to two refits decide; the second only
+            // for a near miss (most misses are far off, and a move needs more settling than a
+            // single merge: RiggedFigure's torso ends at 1.03-1.05x the limit after one).
+            let nb = if self.o.refine_joints {
+                fit::refine_joints(&nb, &s2.rest, &s2.w, self.targets)
+            } else {
+                nb
+            };
+            let mut s3 = self.refit(&nb, s2, 1);
+            for pass in 0..2 {
+                let e = s3.rmse(&nb, self.targets);
+                if e <= self.limit {
+                    return Some((nb, s3));
+                }
+                if pass == 1 || e > REATTACH_NEAR * self.limit {
+                    break;
+                }
+                s3 = self.refit(&nb, s3, 1);
+            }
+        }
+        None
+    }
 }
 
 /// Weight of each bone's subtree.
