@@ -152,6 +152,14 @@ impl Weights {
         }
         x
     }
+    /// Total weight on each of `bones` bones.
+    pub fn support(&self, bones: usize) -> Vec<f64> {
+        let mut s = vec![0.0; bones];
+        for (b, w) in self.bone.iter().zip(&self.w) {
+            s[*b as usize] += w.max(0.0);
+        }
+        s
+    }
     /// The bone with the largest weight of element i.
     pub fn dominant(&self, i: usize) -> usize {
         (0..self.k)
@@ -901,10 +909,7 @@ pub fn canonical_gauge(b: &Bones, w: &Weights, poses: &mut [Pose]) {
     if nb < 2 || w.is_empty() {
         return;
     }
-    let mut support = vec![0.0; nb];
-    for (bj, wv) in w.bone.iter().zip(&w.w) {
-        support[*bj as usize] += wv.max(0.0);
-    }
+    let support = w.support(nb);
     let floor = WEAK_SUPPORT * w.len() as f64 / nb as f64;
     let children = b.children();
     let weak: Vec<usize> = (0..nb)

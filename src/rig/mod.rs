@@ -648,7 +648,7 @@ fn carry_over(bones: &Bones, st: &fit::Fit, (nb, map, gone): &merge::Merge) -> f
 }
 
 /// A bone's support below this fraction of the mean marks it weak (see [`merge::reattach`]).
-const WEAK_SUPPORT: f64 = 0.05;
+const WEAK_CHAIN_SUPPORT: f64 = 0.05;
 
 /// Reattachments tried per pass, best-ranked first.
 const REATTACH_TRIES: usize = 3;
@@ -704,12 +704,12 @@ impl MergeSearch<'_> {
     /// 0.119 -> 0.106 %; RiggedFigure 8 -> 5 (its torso hung from an arm).
     fn reattach(&self, bones: &Bones, st: &fit::Fit) -> Option<(Bones, fit::Fit)> {
         let n = bones.len();
-        let mut support = vec![0.0; n];
-        for (b, w) in st.w.bone.iter().zip(&st.w.w) {
-            support[*b as usize] += *w;
-        }
+        let support = st.w.support(n);
         let mean = support.iter().sum::<f64>() / n as f64;
-        let weak: Vec<bool> = support.iter().map(|s| *s < WEAK_SUPPORT * mean).collect();
+        let weak: Vec<bool> = support
+            .iter()
+            .map(|s| *s < WEAK_CHAIN_SUPPORT * mean)
+            .collect();
         // Bones hanging from a weak bone, against every strong bone outside their subtree (a
         // weak bone's own motion says nothing), and against a weak root at the chain's top.
         let pairs: Vec<(usize, usize)> = (0..n)
