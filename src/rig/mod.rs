@@ -602,9 +602,11 @@ fn merge_rounds(
     o: &RigOptions,
     scale: f64,
 ) -> (Bones, fit::Fit) {
-    // The search sees every MERGE_STRIDE-th frame (neighbouring frames say nearly the same
-    // about which bones move together), then one full refit brings back the others.
-    let coarse: Vec<usize> = (0..targets.len()).step_by(MERGE_STRIDE).collect();
+    // The search sees every MERGE_STRIDE-th frame, keeping MIN_SEARCH_FRAMES (neighbouring
+    // frames say nearly the same about which bones move together); one full refit brings
+    // back the others.
+    let stride = (targets.len() / MIN_SEARCH_FRAMES).clamp(1, MERGE_STRIDE);
+    let coarse: Vec<usize> = (0..targets.len()).step_by(stride).collect();
     let coarse_targets: Vec<&[[f32; 3]]> = coarse.iter().map(|&f| targets[f]).collect();
     let mut cs = fit::Fit {
         poses: coarse.iter().map(|&f| st.poses[f].clone()).collect(),
@@ -643,7 +645,7 @@ fn merge_rounds(
     // Frames between the searched ones start from their neighbours' poses, interpolated.
     let poses = (0..targets.len())
         .map(|f| {
-            let (a, r) = (f / MERGE_STRIDE, f % MERGE_STRIDE);
+            let (a, r) = (f / stride, f % stride);
             match cs.poses.get(a + 1) {
                 Some(next) if r > 0 => {
                     fit::interpolate(&cs.poses[a], next, 0.0, MERGE_STRIDE as f64, r as f64)
@@ -660,6 +662,11 @@ fn merge_rounds(
 /// Every how many fitted frames the merge search looks at (CesiumMan over ten prior
 /// strengths, against every frame: 0.161 % mean RMSE (0.165), 5.9 s (6.2)).
 const MERGE_STRIDE: usize = 2;
+
+/// Fewest frames the merge search sees: on a 20-frame capture (16 fitted) every other frame
+/// left the bending chain of `riggs bench rig` 26 joints and 23 % held-out error (14, 2.7 %
+/// with all of them).
+const MIN_SEARCH_FRAMES: usize = 16;
 
 /// What the merge search holds fixed: the error limit, the rest positions and targets of
 /// the pose subset, the options and the scene scale.

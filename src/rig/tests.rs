@@ -812,10 +812,11 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     // 0.9 and 1.1, with an elementless bone between them that lets the outer pivot slide.
     // Removing that bone leaves a pivot 0.1 off the hinge, which no refit of the poses
     // can make up for; moving the pivot onto the hinge can.
+    // 36 frames: enough for the merge search to see every other one.
     let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
-    let poses: Vec<Pose> = (0..12)
+    let poses: Vec<Pose> = (0..36)
         .map(|f| {
-            let s = f as f64 / 12.0 * std::f64::consts::TAU;
+            let s = f as f64 / 36.0 * std::f64::consts::TAU;
             Pose {
                 local: vec![
                     DQuat::from_rotation_y(0.2 * s.sin()),
@@ -838,7 +839,7 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     let err = st.rmse(&cand, &frames);
     let (merged, sm) = super::merge_rounds(cand.clone(), st.clone(), &pts, &frames, &o, diag);
     let e = sm.rmse(&merged, &frames);
-    // The search sees every other frame; the merged fit still has a pose for each.
+    // The search saw every other frame; the merged fit still has a pose for each.
     assert_eq!(sm.poses.len(), frames.len());
     // The elementless root hands over to its only child either way; the hinge is the test.
     assert!(
