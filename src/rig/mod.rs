@@ -273,11 +273,31 @@ pub fn rig_motion(
             (bones, st, err) = (refined, s2, e2);
         }
     }
+    // The structure search (splits, then merges) sees every SEARCH_STRIDE-th frame, keeping
+    // MIN_SEARCH_FRAMES (neighbouring frames say nearly the same about where bones bend and
+    // which move together); one full refit brings back the others.
+    let search = Strided::new(&targets, &st);
+    let (mut sb, mut cs) = (bones.clone(), search.fit.clone());
     if o.split_rounds > 0 && bones.len() > 1 {
-        (bones, st, _) = split_rounds(bones, st, err, &sub.rest, &targets, o, scale);
+        let e = cs.rmse(&sb, &search.targets);
+        (sb, cs, _) = split_rounds(sb, cs, e, &sub.rest, &search.targets, o, scale);
     }
     step("fit", &mut lap);
-    (bones, st) = merge_rounds(bones, st, &sub.rest, &targets, o, scale);
+    let changed;
+    (sb, cs, changed) = merge_rounds(sb, cs, &sub.rest, &search.targets, o, scale);
+    if changed || sb != bones {
+        let full = search.unstride(cs, targets.len());
+        st = fit::fit_warm(
+            &sb,
+            &sub.rest,
+            &targets,
+            &o.fit,
+            scale,
+            full,
+            o.refine_iters,
+        );
+        bones = sb;
+    }
     let mut poses = st.poses;
     stabilise(
         &fit::Problem::new(&bones, &st.rest, &st.w),
@@ -591,35 +611,22 @@ fn split_rounds(
 
 /// Greedy merging: the structurally allowed merge that raises the error least (or, when none
 /// is left, a reattachment), while the error stays within the tolerance of the unmerged fit;
-/// then a warm refit, in rounds. The search runs on every `MERGE_STRIDE`-th frame, and one
-/// refit on all of them ends it (CesiumMan and the zoo: 15-30 % less time, the same error
-/// over the prior strengths).
+/// then a warm refit, in rounds. Also says whether anything merged.
 fn merge_rounds(
-    bones: Bones,
-    st: fit::Fit,
+    mut bones: Bones,
+    mut st: fit::Fit,
     x0: &[DVec3],
     targets: &[&[[f32; 3]]],
     o: &RigOptions,
     scale: f64,
-) -> (Bones, fit::Fit) {
-    // The search sees every MERGE_STRIDE-th frame, keeping MIN_SEARCH_FRAMES (neighbouring
-    // frames say nearly the same about which bones move together); one full refit brings
-    // back the others.
-    let stride = (targets.len() / MIN_SEARCH_FRAMES).clamp(1, MERGE_STRIDE);
-    let coarse: Vec<usize> = (0..targets.len()).step_by(stride).collect();
-    let coarse_targets: Vec<&[[f32; 3]]> = coarse.iter().map(|&f| targets[f]).collect();
-    let mut cs = fit::Fit {
-        poses: coarse.iter().map(|&f| st.poses[f].clone()).collect(),
-        ..st.clone()
-    };
+) -> (Bones, fit::Fit, bool) {
     let search = MergeSearch {
-        limit: cs.rmse(&bones, &coarse_targets) * (1.0 + o.merge_rel) + o.merge_tol * scale,
+        limit: st.rmse(&bones, targets) * (1.0 + o.merge_rel) + o.merge_tol * scale,
         x0,
-        targets: &coarse_targets,
+        targets,
         o,
         scale,
     };
-    let mut cb = bones.clone();
     let mut merged = false;
     // Rounds of merges, each followed by a warm refit: the refit re-solves bones whose
     // rotation drifted where their support is small, which opens further merges.
@@ -627,46 +634,69 @@ fn merge_rounds(
         let mut round = false;
         // Single merges first; when none is left, a part hung on the wrong branch may move.
         while let Some((nb, s2)) = search
-            .best_merge(&cb, &cs)
-            .or_else(|| search.reattach(&cb, &cs))
+            .best_merge(&bones, &st)
+            .or_else(|| search.reattach(&bones, &st))
         {
-            (cb, cs) = (nb, s2);
+            (bones, st) = (nb, s2);
             round = true;
         }
         if !round {
             break;
         }
         merged = true;
-        cs = search.refit(&cb, cs, o.refine_iters);
+        st = search.refit(&bones, st, o.refine_iters);
     }
-    if !merged {
-        return (bones, st);
-    }
-    // Frames between the searched ones start from their neighbours' poses, interpolated.
-    let poses = (0..targets.len())
-        .map(|f| {
-            let (a, r) = (f / stride, f % stride);
-            match cs.poses.get(a + 1) {
-                Some(next) if r > 0 => {
-                    fit::interpolate(&cs.poses[a], next, 0.0, MERGE_STRIDE as f64, r as f64)
-                }
-                _ => cs.poses[a.min(cs.poses.len() - 1)].clone(),
-            }
-        })
-        .collect();
-    let full = fit::Fit { poses, ..cs };
-    let full = fit::fit_warm(&cb, x0, targets, &o.fit, scale, full, o.refine_iters);
-    (cb, full)
+    (bones, st, merged)
 }
 
-/// Every how many fitted frames the merge search looks at (CesiumMan over ten prior
-/// strengths, against every frame: 0.161 % mean RMSE (0.165), 5.9 s (6.2)).
-const MERGE_STRIDE: usize = 2;
+/// Every how many fitted frames the structure search (splits and merges) looks at. Against
+/// every frame, CesiumMan over ten prior strengths: 0.158 % mean RMSE (0.165), max 0.232 %
+/// (0.269), 4.4 s (6.2); the zoo 10-30 % faster at about the same error.
+const SEARCH_STRIDE: usize = 2;
 
-/// Fewest frames the merge search sees: on a 20-frame capture (16 fitted) every other frame
-/// left the bending chain of `riggs bench rig` 26 joints and 23 % held-out error (14, 2.7 %
-/// with all of them).
+/// Fewest frames the structure search sees: on a 20-frame capture (16 fitted) every other
+/// frame left the bending chain of `riggs bench rig` 26 joints and 23 % held-out error (14,
+/// 2.7 % with all of them).
 const MIN_SEARCH_FRAMES: usize = 16;
+
+/// A fit restricted to every `stride`-th frame, and back.
+struct Strided<'a> {
+    stride: usize,
+    targets: Vec<&'a [[f32; 3]]>,
+    fit: fit::Fit,
+}
+
+impl<'a> Strided<'a> {
+    /// Every `SEARCH_STRIDE`-th frame of `targets` (all of them for short captures).
+    fn new(targets: &[&'a [[f32; 3]]], st: &fit::Fit) -> Self {
+        let stride = (targets.len() / MIN_SEARCH_FRAMES).clamp(1, SEARCH_STRIDE);
+        Strided {
+            stride,
+            targets: targets.iter().copied().step_by(stride).collect(),
+            fit: fit::Fit {
+                poses: st.poses.iter().step_by(stride).cloned().collect(),
+                ..st.clone()
+            },
+        }
+    }
+
+    /// The fit on all `frames`, the poses between the strided frames interpolated.
+    fn unstride(&self, cs: fit::Fit, frames: usize) -> fit::Fit {
+        let k = self.stride;
+        let poses = (0..frames)
+            .map(|f| {
+                let (a, r) = (f / k, f % k);
+                match cs.poses.get(a + 1) {
+                    Some(next) if r > 0 => {
+                        fit::interpolate(&cs.poses[a], next, 0.0, k as f64, r as f64)
+                    }
+                    _ => cs.poses[a.min(cs.poses.len() - 1)].clone(),
+                }
+            })
+            .collect();
+        fit::Fit { poses, ..cs }
+    }
+}
 
 /// What the merge search holds fixed: the error limit, the rest positions and targets of
 /// the pose subset, the options and the scene scale.

@@ -812,11 +812,10 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     // 0.9 and 1.1, with an elementless bone between them that lets the outer pivot slide.
     // Removing that bone leaves a pivot 0.1 off the hinge, which no refit of the poses
     // can make up for; moving the pivot onto the hinge can.
-    // 36 frames: enough for the merge search to see every other one.
     let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
-    let poses: Vec<Pose> = (0..36)
+    let poses: Vec<Pose> = (0..12)
         .map(|f| {
-            let s = f as f64 / 36.0 * std::f64::consts::TAU;
+            let s = f as f64 / 12.0 * std::f64::consts::TAU;
             Pose {
                 local: vec![
                     DQuat::from_rotation_y(0.2 * s.sin()),
@@ -837,10 +836,8 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     let o = super::RigOptions::default();
     let st = fit::fit(&cand, &pts, &frames, &o.fit, diag);
     let err = st.rmse(&cand, &frames);
-    let (merged, sm) = super::merge_rounds(cand.clone(), st.clone(), &pts, &frames, &o, diag);
+    let (merged, sm, _) = super::merge_rounds(cand.clone(), st.clone(), &pts, &frames, &o, diag);
     let e = sm.rmse(&merged, &frames);
-    // The search saw every other frame; the merged fit still has a pose for each.
-    assert_eq!(sm.poses.len(), frames.len());
     // The elementless root hands over to its only child either way; the hinge is the test.
     assert!(
         merged.len() <= 2,
@@ -865,7 +862,7 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
         refine_joints: false,
         ..super::RigOptions::default()
     };
-    let (kept, _) = super::merge_rounds(cand, st, &pts, &frames, &fixed, diag);
+    let (kept, _, _) = super::merge_rounds(cand, st, &pts, &frames, &fixed, diag);
     assert!(kept.len() >= 3, "{} joints without refinement", kept.len());
 }
 
@@ -981,7 +978,7 @@ fn a_part_hung_on_the_wrong_branch_is_reattached_where_it_turns() {
         rest: pts.clone(),
     };
     let err = st.rmse(&cand, &frames);
-    let (merged, sm) = super::merge_rounds(cand, st, &pts, &frames, &o, diag);
+    let (merged, sm, _) = super::merge_rounds(cand, st, &pts, &frames, &o, diag);
     let e = sm.rmse(&merged, &frames);
     assert_eq!(merged.len(), 3, "{:?}", merged.parents);
     let leg = sm.w.dominant(pts.len() - 1);
@@ -990,4 +987,50 @@ fn a_part_hung_on_the_wrong_branch_is_reattached_where_it_turns() {
         e <= err * (1.0 + o.merge_rel) + o.merge_tol * diag,
         "{e} vs {err}"
     );
+}
+
+#[test]
+fn the_structure_search_sees_every_other_frame_and_gives_back_all_of_them() {
+    // Poses turning at a constant rate: a pose between two strided frames is their slerp.
+    let fit_of = |frames: usize| fit::Fit {
+        w: fit::Weights {
+            k: 1,
+            bone: vec![0],
+            w: vec![1.0],
+        },
+        poses: (0..frames)
+            .map(|f| Pose {
+                local: vec![DQuat::from_rotation_z(0.05 * f as f64)],
+                tau: DVec3::X * f as f64,
+            })
+            .collect(),
+        rest: vec![DVec3::ZERO],
+    };
+    let frame = [[0.0f32; 3]];
+    for frames in [35, 36] {
+        let st = fit_of(frames);
+        let targets = vec![&frame[..]; frames];
+        let s = super::Strided::new(&targets, &st);
+        assert_eq!(s.targets.len(), frames.div_ceil(2));
+        assert_eq!(s.fit.poses[3], st.poses[6]);
+        let back = s.unstride(s.fit.clone(), frames);
+        assert_eq!(back.poses.len(), frames);
+        for f in 0..frames - 1 {
+            let (p, q) = (&back.poses[f], &st.poses[f]);
+            assert!(p.local[0].dot(q.local[0]).abs() > 1.0 - 1e-12, "frame {f}");
+            assert!((p.tau - q.tau).length() < 1e-9, "frame {f}");
+        }
+        // An even count's last frame has no strided frame after it: it keeps the one before.
+        let last = &back.poses[frames - 1];
+        let kept = if frames % 2 == 0 {
+            frames - 2
+        } else {
+            frames - 1
+        };
+        assert_eq!(last, &st.poses[kept]);
+    }
+    // Short captures are searched on every frame.
+    let st = fit_of(31);
+    let targets = vec![&frame[..]; 31];
+    assert_eq!(super::Strided::new(&targets, &st).targets.len(), 31);
 }
