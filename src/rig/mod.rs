@@ -251,44 +251,42 @@ pub fn rig_motion(
     // the weights of all elements are solved once at the end against those poses.
     let sub = Subset::new(&rest, seq, &train, o.fit.pose_elements);
     let targets = sub.targets();
-    let mut st = fit::fit(&bones, &sub.rest, &targets, &o.fit, scale);
-    let mut err = st.rmse(&bones, &targets);
+    // The structure search (fit, pivots, splits, merges) sees every SEARCH_STRIDE-th frame,
+    // keeping MIN_SEARCH_FRAMES (neighbouring frames say nearly the same about where bones
+    // bend and which move together); one full refit brings back the others.
+    let search = Strided::new(&targets);
+    let ct = &search.targets;
+    let mut st = fit::fit(&bones, &sub.rest, ct, &o.fit, scale);
+    let mut err = st.rmse(&bones, ct);
     if o.refine_joints && bones.len() > 1 {
         // Pivots from the motion, iterated; each round is kept only when it lowers the error.
         for _ in 0..o.refine_rounds {
-            let refined = fit::refine_joints(&bones, &st.rest, &st.w, &targets);
+            let refined = fit::refine_joints(&bones, &st.rest, &st.w, ct);
             let s2 = fit::fit_warm(
                 &refined,
                 &sub.rest,
-                &targets,
+                ct,
                 &o.fit,
                 scale,
                 st.clone(),
                 o.refine_iters,
             );
-            let e2 = s2.rmse(&refined, &targets);
+            let e2 = s2.rmse(&refined, ct);
             if e2 >= err {
                 break;
             }
             (bones, st, err) = (refined, s2, e2);
         }
     }
-    // The structure search (splits, then merges) sees every SEARCH_STRIDE-th frame, keeping
-    // MIN_SEARCH_FRAMES (neighbouring frames say nearly the same about where bones bend and
-    // which move together); one full refit brings back the others.
-    let search = Strided::new(&targets, &st);
-    let (mut sb, mut cs) = (bones.clone(), search.fit.clone());
     if o.split_rounds > 0 && bones.len() > 1 {
-        let e = cs.rmse(&sb, &search.targets);
-        (sb, cs, _) = split_rounds(sb, cs, e, &sub.rest, &search.targets, o, scale);
+        (bones, st, _) = split_rounds(bones, st, err, &sub.rest, ct, o, scale);
     }
     step("fit", &mut lap);
-    let changed;
-    (sb, cs, changed) = merge_rounds(sb, cs, &sub.rest, &search.targets, o, scale);
-    if changed || sb != bones {
-        let full = search.unstride(cs, targets.len());
+    (bones, st, _) = merge_rounds(bones, st, &sub.rest, ct, o, scale);
+    if search.stride > 1 {
+        let full = search.unstride(st, targets.len());
         st = fit::fit_warm(
-            &sb,
+            &bones,
             &sub.rest,
             &targets,
             &o.fit,
@@ -296,7 +294,6 @@ pub fn rig_motion(
             full,
             o.refine_iters,
         );
-        bones = sb;
     }
     let mut poses = st.poses;
     stabilise(
@@ -649,9 +646,9 @@ fn merge_rounds(
     (bones, st, merged)
 }
 
-/// Every how many fitted frames the structure search (splits and merges) looks at. Against
-/// every frame, CesiumMan over ten prior strengths: 0.158 % mean RMSE (0.165), max 0.232 %
-/// (0.269), 4.4 s (6.2); the zoo 10-30 % faster at about the same error.
+/// Every how many fitted frames the structure search (first fit, pivots, splits, merges)
+/// looks at. Against every frame, CesiumMan over ten prior strengths: 0.158 % mean RMSE
+/// (0.165), max 0.220 % (0.269), 3.9 s (6.2); the zoo about as accurate, 20-40 % faster.
 const SEARCH_STRIDE: usize = 2;
 
 /// Fewest frames the structure search sees: on a 20-frame capture (16 fitted) every other
@@ -659,24 +656,19 @@ const SEARCH_STRIDE: usize = 2;
 /// 2.7 % with all of them).
 const MIN_SEARCH_FRAMES: usize = 16;
 
-/// A fit restricted to every `stride`-th frame, and back.
+/// Every `stride`-th frame of a capture, and the way back to all of them.
 struct Strided<'a> {
     stride: usize,
     targets: Vec<&'a [[f32; 3]]>,
-    fit: fit::Fit,
 }
 
 impl<'a> Strided<'a> {
     /// Every `SEARCH_STRIDE`-th frame of `targets` (all of them for short captures).
-    fn new(targets: &[&'a [[f32; 3]]], st: &fit::Fit) -> Self {
+    fn new(targets: &[&'a [[f32; 3]]]) -> Self {
         let stride = (targets.len() / MIN_SEARCH_FRAMES).clamp(1, SEARCH_STRIDE);
         Strided {
             stride,
             targets: targets.iter().copied().step_by(stride).collect(),
-            fit: fit::Fit {
-                poses: st.poses.iter().step_by(stride).cloned().collect(),
-                ..st.clone()
-            },
         }
     }
 

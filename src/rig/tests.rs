@@ -1010,10 +1010,14 @@ fn the_structure_search_sees_every_other_frame_and_gives_back_all_of_them() {
     for frames in [35, 36] {
         let st = fit_of(frames);
         let targets = vec![&frame[..]; frames];
-        let s = super::Strided::new(&targets, &st);
-        assert_eq!(s.targets.len(), frames.div_ceil(2));
-        assert_eq!(s.fit.poses[3], st.poses[6]);
-        let back = s.unstride(s.fit.clone(), frames);
+        let s = super::Strided::new(&targets);
+        assert_eq!((s.stride, s.targets.len()), (2, frames.div_ceil(2)));
+        // The search's fit on the strided frames: every other pose.
+        let searched = fit::Fit {
+            poses: st.poses.iter().step_by(2).cloned().collect(),
+            ..fit_of(0)
+        };
+        let back = s.unstride(searched, frames);
         assert_eq!(back.poses.len(), frames);
         for f in 0..frames - 1 {
             let (p, q) = (&back.poses[f], &st.poses[f]);
@@ -1030,7 +1034,6 @@ fn the_structure_search_sees_every_other_frame_and_gives_back_all_of_them() {
         assert_eq!(last, &st.poses[kept]);
     }
     // Short captures are searched on every frame.
-    let st = fit_of(31);
     let targets = vec![&frame[..]; 31];
-    assert_eq!(super::Strided::new(&targets, &st).targets.len(), 31);
+    assert_eq!(super::Strided::new(&targets).targets.len(), 31);
 }
