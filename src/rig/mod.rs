@@ -5,8 +5,9 @@
 //! candidate nodes (`candidates`, or the caller's nodes) -> RigGS skeleton (`skeleton`) ->
 //! alternating pose / weight fit (`fit`) with pivots refined from the motion -> splits of
 //! the worst-fitting bones (`split`: joints the medial skeleton missed) -> merge of bones
-//! without relative motion and reattachment of parts hung on the wrong branch (`merge`) ->
-//! final fit -> poses for the held-out frames.
+//! without relative motion and reattachment of parts hung on the wrong branch (`merge`),
+//! all of this structure search on every other fitted frame -> final fit on all of them ->
+//! poses for the held-out frames.
 
 pub mod candidates;
 pub mod fit;
@@ -282,7 +283,7 @@ pub fn rig_motion(
         (bones, st, _) = split_rounds(bones, st, err, &sub.rest, ct, o, scale);
     }
     step("fit", &mut lap);
-    (bones, st, _) = merge_rounds(bones, st, &sub.rest, ct, o, scale);
+    (bones, st) = merge_rounds(bones, st, &sub.rest, ct, o, scale);
     if search.stride > 1 {
         let full = search.unstride(st, targets.len());
         st = fit::fit_warm(
@@ -608,7 +609,7 @@ fn split_rounds(
 
 /// Greedy merging: the structurally allowed merge that raises the error least (or, when none
 /// is left, a reattachment), while the error stays within the tolerance of the unmerged fit;
-/// then a warm refit, in rounds. Also says whether anything merged.
+/// then a warm refit, in rounds.
 fn merge_rounds(
     mut bones: Bones,
     mut st: fit::Fit,
@@ -616,7 +617,7 @@ fn merge_rounds(
     targets: &[&[[f32; 3]]],
     o: &RigOptions,
     scale: f64,
-) -> (Bones, fit::Fit, bool) {
+) -> (Bones, fit::Fit) {
     let search = MergeSearch {
         limit: st.rmse(&bones, targets) * (1.0 + o.merge_rel) + o.merge_tol * scale,
         x0,
@@ -624,31 +625,29 @@ fn merge_rounds(
         o,
         scale,
     };
-    let mut merged = false;
     // Rounds of merges, each followed by a warm refit: the refit re-solves bones whose
     // rotation drifted where their support is small, which opens further merges.
     for _ in 0..o.merge_rounds.max(1) {
-        let mut round = false;
+        let mut merged = false;
         // Single merges first; when none is left, a part hung on the wrong branch may move.
         while let Some((nb, s2)) = search
             .best_merge(&bones, &st)
             .or_else(|| search.reattach(&bones, &st))
         {
             (bones, st) = (nb, s2);
-            round = true;
+            merged = true;
         }
-        if !round {
+        if !merged {
             break;
         }
-        merged = true;
         st = search.refit(&bones, st, o.refine_iters);
     }
-    (bones, st, merged)
+    (bones, st)
 }
 
 /// Every how many fitted frames the structure search (first fit, pivots, splits, merges)
 /// looks at. Against every frame, CesiumMan over ten prior strengths: 0.158 % mean RMSE
-/// (0.165), max 0.220 % (0.269), 3.9 s (6.2); the zoo about as accurate, 20-40 % faster.
+/// (0.165), max 0.220 % (0.269), 3.9 s (6.2); the creatures about as accurate, 30-40 % faster.
 const SEARCH_STRIDE: usize = 2;
 
 /// Fewest frames the structure search sees: on a 20-frame capture (16 fitted) every other

@@ -836,7 +836,7 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     let o = super::RigOptions::default();
     let st = fit::fit(&cand, &pts, &frames, &o.fit, diag);
     let err = st.rmse(&cand, &frames);
-    let (merged, sm, _) = super::merge_rounds(cand.clone(), st.clone(), &pts, &frames, &o, diag);
+    let (merged, sm) = super::merge_rounds(cand.clone(), st.clone(), &pts, &frames, &o, diag);
     let e = sm.rmse(&merged, &frames);
     // The elementless root hands over to its only child either way; the hinge is the test.
     assert!(
@@ -862,7 +862,7 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
         refine_joints: false,
         ..super::RigOptions::default()
     };
-    let (kept, _, _) = super::merge_rounds(cand, st, &pts, &frames, &fixed, diag);
+    let (kept, _) = super::merge_rounds(cand, st, &pts, &frames, &fixed, diag);
     assert!(kept.len() >= 3, "{} joints without refinement", kept.len());
 }
 
@@ -978,7 +978,7 @@ fn a_part_hung_on_the_wrong_branch_is_reattached_where_it_turns() {
         rest: pts.clone(),
     };
     let err = st.rmse(&cand, &frames);
-    let (merged, sm, _) = super::merge_rounds(cand, st, &pts, &frames, &o, diag);
+    let (merged, sm) = super::merge_rounds(cand, st, &pts, &frames, &o, diag);
     let e = sm.rmse(&merged, &frames);
     assert_eq!(merged.len(), 3, "{:?}", merged.parents);
     let leg = sm.w.dominant(pts.len() - 1);
