@@ -303,6 +303,13 @@ pub fn rbf_weights(cand: &Candidates, k: usize) -> Weights {
 }
 
 /// Everything a per-frame solve needs that does not change across frames.
+///
+/// Every sum a pose solve takes over the elements is a sum over pairs of influence bones of
+/// pose-independent moments of the rest shape (w_s w_t d d^T, w_s w_t d, w_s w_t with d the
+/// rest position about the rest centroid), moved by the two bones' transforms, plus one
+/// frame's moments of the targets against the rest shape per bone. Both are collected once
+/// (the pairs per weight solve, the targets per frame), so a block step or a
+/// Levenberg-Marquardt system costs a few operations per bone pair, not per element.
 pub struct Problem<'a> {
     /// The skeleton.
     pub bones: &'a Bones,
@@ -315,18 +322,66 @@ pub struct Problem<'a> {
     tout: Vec<usize>,
     /// Bones of each subtree.
     sub_bones: Vec<Vec<usize>>,
-    /// Elements with any weight in each subtree.
-    sub_elems: Vec<Vec<u32>>,
     /// Distinct ordered pairs of bones that influence one element together (a bone with
     /// itself included).
     pairs: Vec<(u32, u32)>,
-    /// Per element and pair of its slots (s, t), the index into `pairs` (`u32::MAX` for an
-    /// unused slot).
-    pair_of: Vec<u32>,
+    /// Indices into `pairs` of the pairs whose first bone is each bone.
+    pairs_from: Vec<Vec<u32>>,
+    /// Rest moments of each pair.
+    moments: Vec<RestPair>,
+    /// Centroid of the rest positions (the moments are taken about it).
+    centroid: DVec3,
+}
+
+/// Sums over elements and influence pairs (s on bone a, t on bone b) of one bone pair, in
+/// the rest shape about its centroid: w_s w_t d d^T, w_s w_t d and w_s w_t.
+#[derive(Clone, Copy)]
+struct RestPair {
+    dd: DMat3,
+    d: DVec3,
+    n: f64,
+}
+
+impl RestPair {
+    const ZERO: RestPair = RestPair {
+        dd: DMat3::ZERO,
+        d: DVec3::ZERO,
+        n: 0.0,
+    };
+}
+
+/// One target frame against the rest shape, per bone: sums of w_s d y^T and w_s y, with
+/// y an element's target less its weight total times `o` (the targets' centroid, which
+/// keeps the sums free of the scene's offset from the origin).
+struct FrameMoments {
+    o: DVec3,
+    dy: Vec<DMat3>,
+    y: Vec<DVec3>,
+    /// Sum of |y|^2.
+    yy: f64,
+}
+
+/// A bone pair's moments in the world, relative to a point: sum of w_s w_t x_s x_t^T and the
+/// first moments of each side.
+struct WorldPair {
+    xx: DMat3,
+    xa: DVec3,
+    xb: DVec3,
+}
+
+/// Sum of x cross y over the terms of a moment `m` = sum of x y^T.
+fn cross_of(m: DMat3) -> DVec3 {
+    let e = |r: usize, c: usize| m.col(c)[r];
+    DVec3::new(e(1, 2) - e(2, 1), e(2, 0) - e(0, 2), e(0, 1) - e(1, 0))
+}
+
+/// Sum of the products of the entries of two matrices: tr(a b^T).
+fn frobenius(a: DMat3, b: DMat3) -> f64 {
+    a.x_axis.dot(b.x_axis) + a.y_axis.dot(b.y_axis) + a.z_axis.dot(b.z_axis)
 }
 
 impl<'a> Problem<'a> {
-    /// Prepares subtree membership and per-subtree element lists.
+    /// Prepares subtree membership and the rest moments of every pair of influence bones.
     pub fn new(bones: &'a Bones, rest: &'a [DVec3], weights: &'a Weights) -> Self {
         let n = bones.len();
         let children = bones.children();
@@ -355,24 +410,6 @@ impl<'a> Problem<'a> {
                     .collect()
             })
             .collect();
-        let mut sub_elems = vec![Vec::new(); n];
-        let mut mark = vec![usize::MAX; n];
-        for i in 0..weights.len() {
-            for s in 0..weights.k {
-                if weights.w[i * weights.k + s] <= 0.0 {
-                    continue;
-                }
-                let mut k = Some(weights.bone[i * weights.k + s] as usize);
-                while let Some(j) = k {
-                    if mark[j] == i {
-                        break; // this ancestor chain is already recorded for element i
-                    }
-                    mark[j] = i;
-                    sub_elems[j].push(i as u32);
-                    k = bones.parents[j];
-                }
-            }
-        }
         let k = weights.k;
         let mut index = std::collections::HashMap::new();
         let mut pairs = Vec::new();
@@ -391,6 +428,50 @@ impl<'a> Problem<'a> {
                 }
             }
         }
+        let mut pairs_from = vec![Vec::new(); n];
+        for (q, &(a, _)) in pairs.iter().enumerate() {
+            pairs_from[a as usize].push(q as u32);
+        }
+        let m = rest.len().min(weights.len());
+        let centroid = if m > 0 {
+            rest[..m].iter().sum::<DVec3>() / m as f64
+        } else {
+            DVec3::ZERO
+        };
+        // Fixed chunks, each accumulated alone and summed in order: the fit (and the merge
+        // decisions that hang on it) is bit-for-bit repeatable whatever the threads do.
+        let chunk = (m / 8).max(512);
+        let parts: Vec<Vec<RestPair>> = (0..m.div_ceil(chunk))
+            .into_par_iter()
+            .map(|c| {
+                let mut acc = vec![RestPair::ZERO; pairs.len()];
+                for i in c * chunk..((c + 1) * chunk).min(m) {
+                    let d = rest[i] - centroid;
+                    let dd = outer(d, d);
+                    for s in 0..k {
+                        for t in 0..k {
+                            let q = pair_of[(i * k + s) * k + t];
+                            if q != u32::MAX {
+                                let w = weights.w[i * k + s] * weights.w[i * k + t];
+                                let r = &mut acc[q as usize];
+                                r.dd += dd * w;
+                                r.d += d * w;
+                                r.n += w;
+                            }
+                        }
+                    }
+                }
+                acc
+            })
+            .collect();
+        let mut moments = vec![RestPair::ZERO; pairs.len()];
+        for part in parts {
+            for (m, p) in moments.iter_mut().zip(part) {
+                m.dd += p.dd;
+                m.d += p.d;
+                m.n += p.n;
+            }
+        }
         Problem {
             bones,
             rest,
@@ -398,9 +479,68 @@ impl<'a> Problem<'a> {
             tin,
             tout,
             sub_bones,
-            sub_elems,
             pairs,
-            pair_of,
+            pairs_from,
+            moments,
+            centroid,
+        }
+    }
+
+    /// True when bone k is in bone j's subtree.
+    fn below(&self, j: usize, k: usize) -> bool {
+        self.tin[j] <= self.tin[k] && self.tin[k] < self.tout[j]
+    }
+
+    /// The per-bone moments of one target frame (see [`FrameMoments`]).
+    fn frame_moments(&self, target: &[[f32; 3]]) -> FrameMoments {
+        let w = self.weights;
+        let n = self.rest.len().min(w.len()).min(target.len());
+        let o = if n > 0 {
+            target[..n].iter().map(|t| v(*t)).sum::<DVec3>() / n as f64
+        } else {
+            DVec3::ZERO
+        };
+        let nb = self.bones.len();
+        let mut fm = FrameMoments {
+            o,
+            dy: vec![DMat3::ZERO; nb],
+            y: vec![DVec3::ZERO; nb],
+            yy: 0.0,
+        };
+        for i in 0..n {
+            let slots = i * w.k..(i + 1) * w.k;
+            let total: f64 = w.w[slots.clone()].iter().filter(|x| **x > 0.0).sum();
+            let y = v(target[i]) - o * total;
+            let d = self.rest[i] - self.centroid;
+            fm.yy += y.length_squared();
+            for s in slots {
+                let wv = w.w[s];
+                if wv > 0.0 {
+                    let a = w.bone[s] as usize;
+                    fm.dy[a] += outer(d * wv, y);
+                    fm.y[a] += y * wv;
+                }
+            }
+        }
+        fm
+    }
+
+    /// Rotation matrices of world transforms and where each takes the rest centroid.
+    fn placed(&self, g: &[Rigid]) -> (Vec<DMat3>, Vec<DVec3>) {
+        let rot: Vec<DMat3> = g.iter().map(|x| DMat3::from_quat(x.r)).collect();
+        let at = g.iter().map(|x| x.apply(self.centroid)).collect();
+        (rot, at)
+    }
+
+    /// Pair q's world moments with the centroid placed at `ta` (bone a) and `tb` (bone b),
+    /// relative to the same point.
+    fn world_pair(&self, q: usize, ra: DMat3, rb: DMat3, ta: DVec3, tb: DVec3) -> WorldPair {
+        let m = &self.moments[q];
+        let (am, bm) = (ra * m.d, rb * m.d);
+        WorldPair {
+            xx: ra * m.dd * rb.transpose() + outer(am, tb) + outer(ta, bm) + outer(ta, tb) * m.n,
+            xa: am + ta * m.n,
+            xb: bm + tb * m.n,
         }
     }
 
@@ -419,89 +559,136 @@ impl<'a> Problem<'a> {
         gn_iters: usize,
     ) -> Pose {
         let b = self.bones;
-        let w = self.weights;
+        let fm = self.frame_moments(target);
         let mut g = globals(b, init);
-        let mut gm = affines(&g);
-        let mut pred: Vec<DVec3> = (0..self.rest.len())
-            .map(|i| w.skin(i, self.rest[i], &gm))
-            .collect();
+        let (mut rot, mut at) = self.placed(&g);
         let prior = smooth.max(1e-9);
-        let (mut src, mut dst, mut wts) = (Vec::new(), Vec::new(), Vec::new());
-        let mut inside: Vec<(DVec3, f64)> = Vec::new();
         for _ in 0..sweeps {
             for j in 0..b.len() {
-                let elems = &self.sub_elems[j];
                 let c = g[j].apply(b.pivot(j));
                 let want = match b.parents[j] {
                     Some(p) => (g[p].r * prior_local[j]).normalize(),
                     None => prior_local[j],
                 };
                 let q0 = (want * g[j].r.inverse()).normalize();
-                inside.clear();
-                for &i in elems {
-                    let i = i as usize;
-                    let mut x = DVec3::ZERO;
-                    let mut sw = 0.0;
-                    for s in 0..w.k {
-                        let wv = w.w[i * w.k + s];
-                        let k = w.bone[i * w.k + s] as usize;
-                        if wv > 0.0 && self.tin[j] <= self.tin[k] && self.tin[k] < self.tout[j] {
-                            x += gm[k].transform_point3(self.rest[i]) * wv;
-                            sw += wv;
-                        }
-                    }
-                    inside.push((x, sw));
-                }
-                // Residual model: v_i - out_i = R (inside_i - s_i c) + s_i c (+ s_i t at the root).
-                let m = if b.parents[j].is_some() {
-                    let mut h = DMat3::ZERO;
-                    let mut spread = 0.0;
-                    for (&i, &(x, sw)) in elems.iter().zip(&inside) {
-                        let i = i as usize;
-                        let a = x - c * sw;
-                        let bb = v(target[i]) - (pred[i] - x) - c * sw;
-                        h += outer(a, bb);
-                        spread += a.length_squared();
-                    }
-                    let r = rotation_from_covariance(h, q0, prior * spread.max(1e-300));
-                    Rigid::about(r, c)
-                } else {
-                    src.clear();
-                    dst.clear();
-                    wts.clear();
-                    for (&i, &(x, sw)) in elems.iter().zip(&inside) {
-                        if sw > 1e-9 {
-                            let i = i as usize;
-                            src.push((x - c * sw) / sw);
-                            dst.push((v(target[i]) - (pred[i] - x) - c * sw) / sw);
-                            wts.push(sw * sw);
-                        }
-                    }
-                    if src.is_empty() {
-                        Rigid::IDENTITY
-                    } else {
-                        let f = fit_rigid(&src, &dst, &wts, q0, prior);
-                        // x -> R (x - c) + c + t
-                        Rigid {
-                            r: f.r,
-                            t: c - f.r * c + f.t,
-                        }
-                    }
-                };
+                let m = self.block_step(&fm, &rot, &at, j, c, q0, prior);
                 for &k in &self.sub_bones[j] {
                     g[k] = m.mul(&g[k]);
-                    gm[k] = g[k].affine();
-                }
-                let mr = DMat3::from_quat(m.r);
-                for (&i, &(x, sw)) in elems.iter().zip(&inside) {
-                    // m is rigid and the subtree weights sum to sw: sum w m(G u) = R x + sw t.
-                    let i = i as usize;
-                    pred[i] += mr * x + m.t * sw - x;
+                    rot[k] = DMat3::from_quat(g[k].r);
+                    at[k] = g[k].apply(self.centroid);
                 }
             }
         }
-        self.gauss_newton(target, &mut g, &mut pred, gn_iters, prior_local, smooth);
+        self.gauss_newton(&fm, &mut g, gn_iters, prior_local, smooth);
         pose_from_globals(b, &g)
+    }
+
+    /// One block step of [`Self::fit_frame`] from world transforms `g` (for tests).
+    #[cfg(test)]
+    pub(super) fn block(&self, target: &[[f32; 3]], g: &[Rigid], j: usize, q0: DQuat) -> Rigid {
+        let (rot, at) = self.placed(g);
+        let c = g[j].apply(self.bones.pivot(j));
+        self.block_step(&self.frame_moments(target), &rot, &at, j, c, q0, 1e-4)
+    }
+
+    /// The squared error of [`Self::fit_frame`]'s objective from the moments (for tests).
+    #[cfg(test)]
+    pub(super) fn moment_sse(&self, target: &[[f32; 3]], g: &[Rigid]) -> f64 {
+        self.sse_of(&self.frame_moments(target), g)
+    }
+
+    /// The rigid motion of bone j's subtree about its world pivot `c` that best fits the
+    /// targets with every other bone held (rotation pulled toward `q0` by `prior`; a root
+    /// also translates). Residual model, per element: v - out = R (x - s c) + s c (+ s t at
+    /// a root), x the subtree's blended part and s its weight; h below is sum (x - s c)
+    /// (v - out - s c)^T, summed over bone pairs.
+    #[allow(clippy::too_many_arguments)]
+    fn block_step(
+        &self,
+        fm: &FrameMoments,
+        rot: &[DMat3],
+        at: &[DVec3],
+        j: usize,
+        c: DVec3,
+        q0: DQuat,
+        prior: f64,
+    ) -> Rigid {
+        let root = self.bones.parents[j].is_none();
+        let co = c - fm.o;
+        let (mut h, mut spread) = (DMat3::ZERO, 0.0);
+        // At a root: sum s^2, sum s (x - s c) and sum s (v - out - s c).
+        let (mut s2, mut sa, mut sb) = (0.0, DVec3::ZERO, DVec3::ZERO);
+        for &a in &self.sub_bones[j] {
+            let ta = at[a] - c;
+            h += rot[a] * fm.dy[a] + outer(ta, fm.y[a]);
+            sb += fm.y[a];
+            for &q in &self.pairs_from[a] {
+                let q = q as usize;
+                let bb = self.pairs[q].1 as usize;
+                let tb = at[bb] - c;
+                let mo = &self.moments[q];
+                let xa = rot[a] * mo.d + ta * mo.n;
+                h -= outer(xa, co);
+                sb -= co * mo.n;
+                if self.below(j, bb) {
+                    // The trace of the pair's world moment (see `world_pair`).
+                    let (am, bm) = (rot[a] * mo.d, rot[bb] * mo.d);
+                    spread += frobenius(rot[a] * mo.dd, rot[bb])
+                        + am.dot(tb)
+                        + ta.dot(bm)
+                        + ta.dot(tb) * mo.n;
+                    s2 += mo.n;
+                    sa += xa;
+                } else {
+                    let m = self.world_pair(q, rot[a], rot[bb], ta, tb);
+                    h -= m.xx;
+                    sb -= m.xb;
+                }
+            }
+        }
+        if !root {
+            let r = rotation_from_covariance(h, q0, prior * spread.max(1e-300));
+            return Rigid::about(r, c);
+        }
+        if !(s2 > 0.0) {
+            return Rigid::IDENTITY;
+        }
+        // The weighted Procrustes fit of (x - s c) / s onto (v - out - s c) / s, weights s^2.
+        let (ca, cb) = (sa / s2, sb / s2);
+        let hc = h - outer(ca, cb) * s2;
+        let spread = spread - s2 * ca.length_squared();
+        let r = rotation_from_covariance(hc, q0, prior * spread.max(1e-300));
+        // x -> R (x - c) + c + t
+        Rigid {
+            r,
+            t: c - r * c + cb - r * ca,
+        }
+    }
+
+    /// Squared error of the skinned elements under world transforms `g` against the frame
+    /// of `fm`, from the moments.
+    fn sse_of(&self, fm: &FrameMoments, g: &[Rigid]) -> f64 {
+        let (rot, at) = self.placed(g);
+        let at: Vec<DVec3> = at.iter().map(|x| *x - fm.o).collect();
+        let pairs: f64 = self
+            .pairs
+            .iter()
+            .zip(&self.moments)
+            .map(|(&(a, b), m)| {
+                let (a, b) = (a as usize, b as usize);
+                frobenius(rot[a] * m.dd, rot[b])
+                    + (rot[a] * m.d).dot(at[b])
+                    + at[a].dot(rot[b] * m.d)
+                    + at[a].dot(at[b]) * m.n
+            })
+            .sum();
+        let cross: f64 = (0..rot.len())
+            .map(|a| {
+                let m = rot[a] * fm.dy[a] + outer(at[a], fm.y[a]);
+                m.x_axis.x + m.y_axis.y + m.z_axis.z
+            })
+            .sum();
+        (pairs - 2.0 * cross + fm.yy).max(0.0)
     }
 
     /// Squared error of predictions against a target.
@@ -523,78 +710,54 @@ impl<'a> Problem<'a> {
     /// Normal equations of the joint problem at g: unknowns are a world-frame rotation
     /// vector per bone (applied about its current pivot to its whole subtree) and the root
     /// translation. Returns (J^T J, J^T e) with e = prediction - target.
+    pub fn normal_equations(&self, target: &[[f32; 3]], g: &[Rigid]) -> (Vec<f64>, Vec<f64>) {
+        self.normal_equations_of(&self.frame_moments(target), g)
+    }
+
+    /// [`Self::normal_equations`] from a frame's moments.
     ///
     /// With y_a = sum of w_s (x_s - p_a) over an element's influences s below bone a (p_a
     /// its pivot), J_a^T J_b = (y_a . y_b) I - y_b y_a^T. Summed over elements, that is a
-    /// sum over pairs of influence bones (u, v) of moments of w_s w_t x_s, x_t, which
-    /// are collected per bone pair (constant work per element, not per pair of ancestors),
-    /// summed over subtrees in both indices, and only then combined with the pivots.
-    pub fn normal_equations(
-        &self,
-        target: &[[f32; 3]],
-        g: &[Rigid],
-        pred: &[DVec3],
-    ) -> (Vec<f64>, Vec<f64>) {
+    /// sum over pairs of influence bones (u, v) of moments of w_s w_t x_s, x_t (the rest
+    /// pairs moved by the two bones), summed over subtrees in both indices, and only then
+    /// combined with the pivots.
+    fn normal_equations_of(&self, fm: &FrameMoments, g: &[Rigid]) -> (Vec<f64>, Vec<f64>) {
         let b = self.bones;
-        let w = self.weights;
-        let k = w.k;
         let nb = b.len();
         let np = 3 * nb + 3;
         let ot = 3 * nb;
         let pivots: Vec<DVec3> = (0..nb).map(|j| g[j].apply(b.pivot(j))).collect();
-        let gm = affines(g);
-        // Moments are taken about a point near the object, so that x x^T does not swamp
-        // the lever arms when the object sits far from the origin.
-        let o = pivots.first().copied().unwrap_or(DVec3::ZERO);
-        let np_pairs = self.pairs.len();
-        let n = self.rest.len();
-        // Few partial sums: each holds a moment per bone pair.
-        let chunk = (n / 8).max(512);
-        // Fixed chunks, each accumulated alone and summed in order: the fit (and the merge
-        // decisions that hang on it) is bit-for-bit repeatable whatever the threads do.
-        let parts: Vec<(Vec<PairMoments>, Vec<BoneMoments>, DVec3)> = (0..n.div_ceil(chunk))
-            .into_par_iter()
-            .map(|c| {
-                let mut pm = vec![PairMoments::default(); np_pairs];
-                let mut bm = vec![BoneMoments::default(); nb];
-                let mut esum = DVec3::ZERO;
-                let mut xs = vec![DVec3::ZERO; k];
-                for i in c * chunk..((c + 1) * chunk).min(n) {
-                    let e = pred[i] - v(target[i]);
-                    esum += e;
-                    for s in 0..k {
-                        let wv = w.w[i * k + s];
-                        if wv > 0.0 {
-                            let x =
-                                gm[w.bone[i * k + s] as usize].transform_point3(self.rest[i]) - o;
-                            xs[s] = x;
-                            bm[w.bone[i * k + s] as usize].add(x * wv, wv, e);
-                        }
-                    }
-                    for s in 0..k {
-                        for t in 0..k {
-                            let pi = self.pair_of[(i * k + s) * k + t];
-                            if pi != u32::MAX {
-                                let wst = w.w[i * k + s] * w.w[i * k + t];
-                                pm[pi as usize].add(xs[s], xs[t], wst);
-                            }
-                        }
-                    }
-                }
-                (pm, bm, esum)
-            })
-            .collect();
-        // Dense per bone pair (u, v), then summed over the subtrees of u and of v.
+        // Moments are taken about the targets' centroid, so that x x^T does not swamp the
+        // lever arms when the object sits far from the origin.
+        let o = fm.o;
+        let (rot, at) = self.placed(g);
+        let at: Vec<DVec3> = at.iter().map(|x| *x - o).collect();
         let mut full = vec![PairMoments::default(); nb * nb];
         let mut bones_m = vec![BoneMoments::default(); nb];
-        let mut esum = DVec3::ZERO;
-        for (pm, bm, es) in parts {
-            for (q, m) in pm.iter().enumerate() {
-                let (u, vv) = self.pairs[q];
-                full[u as usize * nb + vv as usize].merge(m);
-            }
-            bones_m.iter_mut().zip(&bm).for_each(|(x, y)| x.merge(y));
-            esum += es;
+        // Sum over elements of the weight total times the residual, and of its square.
+        let (mut esum, mut wsum) = (DVec3::ZERO, 0.0);
+        for (q, &(u, vv)) in self.pairs.iter().enumerate() {
+            let (u, vv) = (u as usize, vv as usize);
+            let m = self.world_pair(q, rot[u], rot[vv], at[u], at[vv]);
+            let n = self.moments[q].n;
+            full[u * nb + vv] = PairMoments {
+                ts: m.xx.transpose(),
+                t: m.xb,
+                s: m.xa,
+                w: n,
+            };
+            let bm = &mut bones_m[u];
+            bm.x += m.xa;
+            bm.w += n;
+            bm.xe += cross_of(m.xx);
+            bm.we += m.xb;
+            esum += m.xa;
+            wsum += n;
+        }
+        for (a, bm) in bones_m.iter_mut().enumerate() {
+            bm.xe -= cross_of(rot[a] * fm.dy[a] + outer(at[a], fm.y[a]));
+            bm.we -= fm.y[a];
+            esum -= fm.y[a];
         }
         // Children follow their parents, so reverse order sees every subtree complete.
         for j in (0..nb).rev() {
@@ -617,10 +780,10 @@ impl<'a> Problem<'a> {
         }
         let mut jtj = vec![0.0; np * np];
         let mut jte = vec![0.0; np];
-        // d pred / d t = I for every element.
+        // d pred / d t = (the element's weight total) I.
         for r in 0..3 {
             jte[ot + r] = esum[r];
-            jtj[(ot + r) * np + ot + r] = n as f64;
+            jtj[(ot + r) * np + ot + r] = wsum;
         }
         for a in 0..nb {
             let pa = pivots[a] - o;
@@ -703,13 +866,15 @@ impl<'a> Problem<'a> {
     /// data barely sees (the twist of a thin limb), and the keys spun between frames.
     fn gauss_newton(
         &self,
-        target: &[[f32; 3]],
+        fm: &FrameMoments,
         g: &mut Vec<Rigid>,
-        pred: &mut Vec<DVec3>,
         iters: usize,
         prior_local: &[DQuat],
         smooth: f64,
     ) {
+        if iters == 0 {
+            return;
+        }
         let nb = self.bones.len();
         let np = 3 * nb + 3;
         let use_prior = smooth > 0.0 && prior_local.len() == nb;
@@ -724,10 +889,10 @@ impl<'a> Problem<'a> {
                 .map(|(r, m)| m * r.length_squared())
                 .sum()
         };
-        let mut err = Self::sse(pred, target);
+        let mut err = self.sse_of(fm, g);
         let mut lambda = 1e-6;
         for it in 0..iters {
-            let (mut jtj, mut jte) = self.normal_equations(target, g, pred);
+            let (mut jtj, mut jte) = self.normal_equations_of(fm, g);
             if use_prior {
                 if it == 0 {
                     // Fixed over the iterations, so that the objective does not change.
@@ -761,12 +926,10 @@ impl<'a> Problem<'a> {
                 };
                 let mut g2 = g.clone();
                 self.apply_step(&mut g2, &step);
-                let p2 = self.predict(&g2);
-                let e2 = Self::sse(&p2, target) + prior_cost(&g2, &mu);
+                let e2 = self.sse_of(fm, &g2) + prior_cost(&g2, &mu);
                 if e2 < err {
                     let gain = err - e2;
                     *g = g2;
-                    *pred = p2;
                     err = e2;
                     lambda = (lambda * 0.3).max(1e-9);
                     accepted = true;
@@ -811,13 +974,6 @@ impl Default for PairMoments {
 }
 
 impl PairMoments {
-    fn add(&mut self, xs: DVec3, xt: DVec3, w: f64) {
-        let wt = xt * w;
-        self.ts += outer(wt, xs);
-        self.t += wt;
-        self.s += xs * w;
-        self.w += w;
-    }
     fn merge(&mut self, o: &PairMoments) {
         self.ts += o.ts;
         self.t += o.t;
@@ -836,12 +992,6 @@ struct BoneMoments {
 }
 
 impl BoneMoments {
-    fn add(&mut self, wx: DVec3, w: f64, e: DVec3) {
-        self.x += wx;
-        self.w += w;
-        self.xe += wx.cross(e);
-        self.we += e * w;
-    }
     fn merge(&mut self, o: &BoneMoments) {
         self.x += o.x;
         self.w += o.w;

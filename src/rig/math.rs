@@ -235,27 +235,23 @@ pub fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
 }
 
 /// Minimises `w^T Q w - 2 b^T w` subject to `w >= 0`, `sum w = 1` by an active-set loop on the
-/// equality-constrained KKT system: solve, drop the most negative weight, repeat. `q` is
-/// row-major c x c and must be positive definite (callers add a ridge).
+/// equality-constrained problem: solve, drop the most negative weight, repeat. `q` is
+/// row-major c x c and must be positive definite (callers add a ridge). Each solve is
+/// `w = Q^-1 (b - mu 1)` with mu set by the sum, from one Cholesky factor (a third of the
+/// work of eliminating the bordered system, which is the fallback for a failed factor).
 pub fn simplex_qp(q: &[f64], b: &[f64], c: usize) -> Vec<f64> {
     let mut active: Vec<usize> = (0..c).collect();
     let mut out = vec![0.0; c];
     while !active.is_empty() {
         let m = active.len();
-        // KKT: [Q 1; 1^T 0] [w; mu] = [b; 1]
-        let dim = m + 1;
-        let mut a = vec![0.0; dim * dim];
-        let mut r = vec![0.0; dim];
+        let mut a = vec![0.0; m * m];
         for (ii, &i) in active.iter().enumerate() {
             for (jj, &j) in active.iter().enumerate() {
-                a[ii * dim + jj] = q[i * c + j];
+                a[ii * m + jj] = q[i * c + j];
             }
-            a[ii * dim + m] = 1.0;
-            a[m * dim + ii] = 1.0;
-            r[ii] = b[i];
         }
-        r[m] = 1.0;
-        let Some(sol) = solve_dense(&mut a, &mut r, dim) else {
+        let rhs: Vec<f64> = active.iter().map(|&i| b[i]).collect();
+        let Some(sol) = constrained_solve(&mut a, &rhs, m) else {
             break;
         };
         let (worst, wmin) = (0..m)
@@ -285,6 +281,34 @@ pub fn simplex_qp(q: &[f64], b: &[f64], c: usize) -> Vec<f64> {
         out[best] = 1.0;
     }
     out
+}
+
+/// argmin `w^T A w - 2 b^T w` subject to `sum w = 1` for a row-major m x m `a` (overwritten).
+fn constrained_solve(a: &mut [f64], b: &[f64], m: usize) -> Option<Vec<f64>> {
+    let original = a.to_vec();
+    if cholesky(a, m) {
+        let x = cholesky_solve(a, b, m);
+        let y = cholesky_solve(a, &vec![1.0; m], m);
+        let sy: f64 = y.iter().sum();
+        if sy > 0.0 {
+            let mu = (x.iter().sum::<f64>() - 1.0) / sy;
+            return Some(x.iter().zip(&y).map(|(x, y)| x - mu * y).collect());
+        }
+    }
+    // KKT: [A 1; 1^T 0] [w; mu] = [b; 1]
+    let dim = m + 1;
+    let mut k = vec![0.0; dim * dim];
+    let mut r = vec![0.0; dim];
+    for i in 0..m {
+        k[i * dim..i * dim + m].copy_from_slice(&original[i * m..(i + 1) * m]);
+        k[i * dim + m] = 1.0;
+        k[m * dim + i] = 1.0;
+        r[i] = b[i];
+    }
+    r[m] = 1.0;
+    let mut sol = solve_dense(&mut k, &mut r, dim)?;
+    sol.truncate(m);
+    Some(sol)
 }
 
 /// Gaussian elimination with partial pivoting on a row-major n x n system; None if singular.
@@ -326,17 +350,22 @@ pub fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
 /// Cholesky solve of a symmetric positive definite row-major n x n system (half the work
 /// of [`solve_dense`]); None when a pivot is not clearly positive (singular or indefinite).
 pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
+    cholesky(a, n).then(|| cholesky_solve(a, b, n))
+}
+
+/// Cholesky factor L (a = L L^T) in the lower triangle of row-major `a`, in place; false
+/// when a pivot is not clearly positive (singular or indefinite).
+fn cholesky(a: &mut [f64], n: usize) -> bool {
     let scale = (0..n)
         .fold(0.0f64, |m, i| m.max(a[i * n + i].abs()))
         .max(1e-300);
-    // Lower triangle in place: a = L L^T, row by row.
     for i in 0..n {
         for j in 0..=i {
             let (ri, rj) = (i * n, j * n);
             let s = a[ri + j] - dot(&a[ri..ri + j], &a[rj..rj + j]);
             if i == j {
                 if s <= 1e-13 * scale {
-                    return None;
+                    return false;
                 }
                 a[ri + i] = s.sqrt();
             } else {
@@ -344,16 +373,21 @@ pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
             }
         }
     }
+    true
+}
+
+/// Solves L L^T x = b with the factor from [`cholesky`].
+fn cholesky_solve(l: &[f64], b: &[f64], n: usize) -> Vec<f64> {
     let mut x = b.to_vec();
     for i in 0..n {
-        let s = x[i] - dot(&a[i * n..i * n + i], &x[..i]);
-        x[i] = s / a[i * n + i];
+        let s = x[i] - dot(&l[i * n..i * n + i], &x[..i]);
+        x[i] = s / l[i * n + i];
     }
     for i in (0..n).rev() {
-        let s = x[i] - (i + 1..n).map(|k| a[k * n + i] * x[k]).sum::<f64>();
-        x[i] = s / a[i * n + i];
+        let s = x[i] - (i + 1..n).map(|k| l[k * n + i] * x[k]).sum::<f64>();
+        x[i] = s / l[i * n + i];
     }
-    Some(x)
+    x
 }
 
 /// Dot product with four running sums (lets the compiler use vector registers).

@@ -112,8 +112,7 @@ fn gauss_newton_gradient_matches_finite_differences() {
             .map(|i| (w.skin(i, pts[i], g) - super::math::v(target[i])).length_squared())
             .sum()
     };
-    let pred: Vec<DVec3> = (0..pts.len()).map(|i| w.skin(i, pts[i], &g)).collect();
-    let (_, jte) = pb.normal_equations(target, &g, &pred);
+    let (_, jte) = pb.normal_equations(target, &g);
     let np = jte.len();
     let h = 1e-6;
     for p in 0..np {
@@ -165,8 +164,7 @@ fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
             .map(|i| w.skin(i, pts[i], g) - super::math::v(target[i]))
             .collect()
     };
-    let pred: Vec<DVec3> = (0..pts.len()).map(|i| w.skin(i, pts[i], &g)).collect();
-    let (jtj, jte) = pb.normal_equations(&target, &g, &pred);
+    let (jtj, jte) = pb.normal_equations(&target, &g);
     let np = jte.len();
     let h = 1e-6;
     let cols: Vec<Vec<DVec3>> = (0..np)
@@ -196,6 +194,131 @@ fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
                 jtj[p * np + q]
             );
         }
+    }
+}
+
+/// Bone j's block step computed element by element: the subtree's blended part x and
+/// weight s against the target less everything else, a Procrustes fit about the pivot (a
+/// weighted rigid fit of (x - s c) / s at a root).
+fn block_by_elements(
+    b: &Bones,
+    pts: &[DVec3],
+    w: &fit::Weights,
+    target: &[[f32; 3]],
+    g: &[super::math::Rigid],
+    j: usize,
+    q0: DQuat,
+) -> super::math::Rigid {
+    use super::math::{fit_rigid, outer, rotation_from_covariance, v, Rigid};
+    let below = |mut k: usize| loop {
+        if k == j {
+            return true;
+        }
+        match b.parents[k] {
+            Some(p) => k = p,
+            None => return false,
+        }
+    };
+    let c = g[j].apply(b.pivot(j));
+    let (mut h, mut spread) = (glam::DMat3::ZERO, 0.0);
+    let (mut src, mut dst, mut wts) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..pts.len() {
+        let (mut x, mut s, mut z) = (DVec3::ZERO, 0.0, DVec3::ZERO);
+        for slot in 0..w.k {
+            let (wv, k) = (w.w[i * w.k + slot], w.bone[i * w.k + slot] as usize);
+            if wv > 0.0 {
+                if below(k) {
+                    x += g[k].apply(pts[i]) * wv;
+                    s += wv;
+                } else {
+                    z += g[k].apply(pts[i]) * wv;
+                }
+            }
+        }
+        let (a, bb) = (x - c * s, v(target[i]) - z - c * s);
+        h += outer(a, bb);
+        spread += a.length_squared();
+        if s > 0.0 {
+            src.push(a / s);
+            dst.push(bb / s);
+            wts.push(s * s);
+        }
+    }
+    if b.parents[j].is_some() {
+        return Rigid::about(rotation_from_covariance(h, q0, 1e-4 * spread), c);
+    }
+    let f = fit_rigid(&src, &dst, &wts, q0, 1e-4);
+    Rigid {
+        r: f.r,
+        t: c - f.r * c + f.t,
+    }
+}
+
+#[test]
+fn block_steps_and_errors_from_pair_moments_equal_the_element_by_element_sums() {
+    // Two trees far from the origin, close enough that soft weights mix them: a root's
+    // subtree then leaves part of an element's weight outside, as every other bone's does.
+    let off = DVec3::new(-300.0, 120.0, 45.0);
+    let joints = [
+        DVec3::ZERO,
+        DVec3::X,
+        DVec3::new(2.0, 0.0, 0.0),
+        DVec3::new(1.0, 0.8, 0.0),
+        DVec3::new(0.0, 0.4, 0.0),
+        DVec3::new(1.2, 0.4, 0.2),
+    ];
+    let b = Bones {
+        parents: vec![None, Some(0), Some(1), Some(1), None, Some(4)],
+        joints: joints.iter().map(|j| *j + off).collect(),
+    };
+    let pts: Vec<DVec3> = (0..300)
+        .map(|i| {
+            let t = i as f64 * 0.618_034;
+            let bone = [1, 2, 3, 5][i % 4];
+            let (a, c) = b.segment(bone);
+            a + (c - a) * t.fract()
+                + DVec3::new((t * 7.0).sin(), (t * 5.0).cos(), (t * 3.0).sin()) * 0.2
+        })
+        .collect();
+    let w = fit::rbf_weights(&fit::candidates(&b, &pts, 4), 3);
+    let mixed = (0..pts.len())
+        .filter(|&i| {
+            let roots: Vec<bool> = (0..w.k)
+                .filter(|&s| w.w[i * w.k + s] > 0.0)
+                .map(|s| w.bone[i * w.k + s] >= 4)
+                .collect();
+            roots.contains(&true) && roots.contains(&false)
+        })
+        .count();
+    assert!(mixed > 10, "only {mixed} elements mix the two trees");
+    let pb = fit::Problem::new(&b, &pts, &w);
+    let g = globals(&b, &bending_poses(b.len(), 4, 0.5)[1]);
+    let moved = globals(&b, &bending_poses(b.len(), 4, 0.7)[3]);
+    let target: Vec<[f32; 3]> = (0..pts.len())
+        .map(|i| {
+            let n = DVec3::new((i as f64).sin(), (i as f64 * 1.3).cos(), 0.5) * 0.01;
+            (w.skin(i, pts[i], &moved) + n).as_vec3().to_array()
+        })
+        .collect();
+    // The squared error from the same moments, against the element-by-element sum.
+    let sse: f64 = (0..pts.len())
+        .map(|i| (w.skin(i, pts[i], &g) - super::math::v(target[i])).length_squared())
+        .sum();
+    let ours = pb.moment_sse(&target, &g);
+    assert!(
+        (ours - sse).abs() < 1e-9 * sse,
+        "error {ours} from moments, {sse} summed"
+    );
+    for j in 0..b.len() {
+        let q0 = DQuat::from_axis_angle(DVec3::new(0.2, 1.0, 0.1).normalize(), 0.3);
+        let ours = pb.block(&target, &g, j, q0);
+        let want = block_by_elements(&b, &pts, &w, &target, &g, j, q0);
+        let angle = ours.r.angle_between(want.r);
+        let shift = (ours.t - want.t).length();
+        assert!(
+            angle < 1e-9 && shift < 1e-8,
+            "bone {j}: rotations {angle} rad apart, translations {shift}"
+        );
     }
 }
 
