@@ -353,7 +353,7 @@ impl RestPair {
 /// One target frame against the rest shape, per bone: sums of w_s d y^T and w_s y, with
 /// y an element's target less its weight total times `o` (the targets' centroid, which
 /// keeps the sums free of the scene's offset from the origin).
-struct FrameMoments {
+pub struct FrameMoments {
     o: DVec3,
     dy: Vec<DMat3>,
     y: Vec<DVec3>,
@@ -663,6 +663,38 @@ impl<'a> Problem<'a> {
             r,
             t: c - r * c + cb - r * ca,
         }
+    }
+
+    /// The moments of every target frame, for [`Self::merged_rmse`].
+    pub fn frames_moments(&self, targets: &[&[[f32; 3]]]) -> Vec<FrameMoments> {
+        targets.par_iter().map(|t| self.frame_moments(t)).collect()
+    }
+
+    /// RMSE over the frames of `fms` of the elements skinned on a merged skeleton `nb` in
+    /// `poses`, bone a's weights moved to bone `map[a]` (as [`super::merge::remap_weights`]
+    /// does): blending is linear in the weights, so the moments of the unmerged weights
+    /// serve, each old bone placed where its new bone is.
+    pub fn merged_rmse(
+        &self,
+        fms: &[FrameMoments],
+        nb: &Bones,
+        poses: &[Pose],
+        map: &[usize],
+    ) -> f64 {
+        let n = self.rest.len();
+        if n == 0 || fms.is_empty() {
+            return 0.0;
+        }
+        let sum: f64 = fms
+            .iter()
+            .zip(poses)
+            .map(|(fm, p)| {
+                let g = globals(nb, p);
+                let placed: Vec<Rigid> = map.iter().map(|&m| g[m]).collect();
+                self.sse_of(fm, &placed)
+            })
+            .sum();
+        (sum / (n * fms.len()) as f64).sqrt()
     }
 
     /// Squared error of the skinned elements under world transforms `g` against the frame
@@ -1170,7 +1202,9 @@ pub fn continuity_pass(pb: &Problem, targets: &[&[[f32; 3]]], poses: &mut [Pose]
 /// Levenberg-Marquardt iterations of a continuity re-fit.
 const CONTINUITY_ITERS: usize = 8;
 
-/// Solves the weights of every element over its candidate bones given the poses.
+/// Solves the weights of every element over its candidate bones given the poses; `prev`
+/// (weights of the same elements from an earlier solve) only speeds the solve up.
+#[allow(clippy::too_many_arguments)]
 pub fn fit_weights(
     b: &Bones,
     rest: &[DVec3],
@@ -1179,6 +1213,7 @@ pub fn fit_weights(
     poses: &[Pose],
     o: &FitOptions,
     diag: f64,
+    prev: Option<&Weights>,
 ) -> Weights {
     let gs: Vec<Vec<Rigid>> = poses.iter().map(|p| globals(b, p)).collect();
     let c = cand.c;
@@ -1207,7 +1242,7 @@ pub fn fit_weights(
                     q[a * c + bb] = q[bb * c + a];
                 }
             }
-            let solve = |idx: &[usize]| {
+            let solve = |idx: &[usize], start: &[usize]| {
                 let m = idx.len();
                 let mut qq = vec![0.0; m * m];
                 let mut rhs = vec![0.0; m];
@@ -1218,15 +1253,27 @@ pub fn fit_weights(
                     qq[x * m + x] += lam;
                     rhs[x] = lam * prior[a];
                 }
-                simplex_qp(&qq, &rhs, m)
+                simplex_qp(&qq, &rhs, m, start)
             };
             let all: Vec<usize> = (0..c).collect();
-            let w = solve(&all);
+            // The candidates the earlier solve used: the optimum is usually near them.
+            let start: Vec<usize> = prev
+                .filter(|p| p.len() == rest.len())
+                .map(|p| {
+                    (0..c)
+                        .filter(|&a| {
+                            (0..p.k)
+                                .any(|s| p.w[i * p.k + s] > 0.0 && p.bone[i * p.k + s] == bones[a])
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            let w = solve(&all, &start);
             let mut order: Vec<usize> = (0..c).filter(|&a| w[a] > 0.0).collect();
             order.sort_by(|&a, &bb| w[bb].total_cmp(&w[a]));
             let (idx, ws) = if order.len() > k {
                 order.truncate(k);
-                let ws = solve(&order);
+                let ws = solve(&order, &all[..k]);
                 (order, ws)
             } else {
                 let ws = order.iter().map(|&a| w[a]).collect();
@@ -1387,7 +1434,7 @@ fn alternate(
     for _ in 0..iters.max(1) {
         let pb = Problem::new(b, &st.rest, &st.w);
         st.poses = fit_poses(&pb, targets, &st.poses, o);
-        st.w = fit_weights(b, &st.rest, cand, targets, &st.poses, o, diag);
+        st.w = fit_weights(b, &st.rest, cand, targets, &st.poses, o, diag, Some(&st.w));
         if o.solve_rest {
             st.rest = fit_rest(b, x0, &st.w, targets, &st.poses);
         }

@@ -234,58 +234,87 @@ pub fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
     (p - (a + d * s)).length()
 }
 
-/// Minimises `w^T Q w - 2 b^T w` subject to `w >= 0`, `sum w = 1` by an active-set loop on the
-/// equality-constrained problem: solve, drop the most negative weight, repeat. `q` is
-/// row-major c x c and must be positive definite (callers add a ridge). Each solve is
-/// `w = Q^-1 (b - mu 1)` with mu set by the sum, from one Cholesky factor (a third of the
-/// work of eliminating the bordered system, which is the fallback for a failed factor).
-pub fn simplex_qp(q: &[f64], b: &[f64], c: usize) -> Vec<f64> {
-    let mut active: Vec<usize> = (0..c).collect();
-    let mut out = vec![0.0; c];
-    while !active.is_empty() {
-        let m = active.len();
-        let mut a = vec![0.0; m * m];
-        for (ii, &i) in active.iter().enumerate() {
-            for (jj, &j) in active.iter().enumerate() {
-                a[ii * m + jj] = q[i * c + j];
-            }
+/// Minimises `w^T Q w - 2 b^T w` subject to `w >= 0`, `sum w = 1` (`q` row-major c x c,
+/// positive definite: callers add a ridge) by a primal active-set method: from equal
+/// weights on `start` (the best single column when it is empty), solve on the free
+/// weights with the sum held; step back to the first weight that would turn negative and
+/// fix it at zero, or, when the solution is feasible, free the fixed weight whose
+/// multiplier says the objective falls along it. The optimum does not depend on `start`;
+/// a start near it (last solve's support) saves iterations.
+pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
+    let mut w = vec![0.0; c];
+    let mut free: Vec<usize> = start.iter().copied().filter(|&i| i < c).collect();
+    free.sort_unstable();
+    free.dedup();
+    if free.is_empty() {
+        let Some(best) = (0..c)
+            .min_by(|&i, &j| (q[i * c + i] - 2.0 * b[i]).total_cmp(&(q[j * c + j] - 2.0 * b[j])))
+        else {
+            return w;
+        };
+        free.push(best);
+    }
+    for &i in &free {
+        w[i] = 1.0 / free.len() as f64;
+    }
+    let scale = (0..c)
+        .fold(0.0f64, |m, i| m.max(q[i * c + i].abs()))
+        .max(1e-300);
+    let mut sys = Vec::with_capacity(c * c);
+    let mut rhs = Vec::with_capacity(c);
+    for _ in 0..4 * c {
+        sys.clear();
+        for &i in &free {
+            sys.extend(free.iter().map(|&j| q[i * c + j]));
         }
-        let rhs: Vec<f64> = active.iter().map(|&i| b[i]).collect();
-        let Some(sol) = constrained_solve(&mut a, &rhs, m) else {
+        rhs.clear();
+        rhs.extend(free.iter().map(|&i| b[i]));
+        let Some(z) = constrained_solve(&mut sys, &rhs, free.len()) else {
             break;
         };
-        let (worst, wmin) = (0..m)
-            .map(|ii| (ii, sol[ii]))
-            .min_by(|x, y| x.1.total_cmp(&y.1))
-            .unwrap_or((0, 0.0));
-        if wmin >= 0.0 || m == 1 {
-            out.iter_mut().for_each(|x| *x = 0.0);
-            for (ii, &i) in active.iter().enumerate() {
-                out[i] = sol[ii].max(0.0);
+        if z.iter().all(|&x| x >= 0.0) {
+            for (&i, &x) in free.iter().zip(&z) {
+                w[i] = x;
             }
-            let s: f64 = out.iter().sum();
-            if s > 0.0 {
-                out.iter_mut().for_each(|x| *x /= s);
-                return out;
+            // Gradient Q w - b (half of it); on the free set it equals the sum's multiplier.
+            let grad = |i: usize| free.iter().map(|&j| q[i * c + j] * w[j]).sum::<f64>() - b[i];
+            let mu = free.iter().map(|&i| grad(i)).sum::<f64>() / free.len() as f64;
+            let enter = (0..c)
+                .filter(|i| !free.contains(i))
+                .map(|i| (i, grad(i) - mu))
+                .min_by(|x, y| x.1.total_cmp(&y.1));
+            match enter {
+                Some((i, l)) if l < -1e-12 * scale => free.push(i),
+                _ => break,
             }
-            break;
+            continue;
         }
-        active.remove(worst);
+        // Move toward z until the first free weight reaches zero; fix it there.
+        let (mut alpha, mut leave) = (1.0, 0);
+        for (ii, (&i, &x)) in free.iter().zip(&z).enumerate() {
+            if x < 0.0 {
+                let t = w[i] / (w[i] - x);
+                if t < alpha {
+                    (alpha, leave) = (t, ii);
+                }
+            }
+        }
+        for (&i, &x) in free.iter().zip(&z) {
+            w[i] += alpha * (x - w[i]);
+        }
+        w[free[leave]] = 0.0;
+        free.remove(leave);
+        let s: f64 = free.iter().map(|&i| w[i].max(0.0)).sum();
+        for &i in &free {
+            w[i] = w[i].max(0.0) / s.max(1e-300);
+        }
     }
-    // Singular system: fall back to the single best column.
-    let best = (0..c)
-        .min_by(|&i, &j| (q[i * c + i] - 2.0 * b[i]).total_cmp(&(q[j * c + j] - 2.0 * b[j])))
-        .unwrap_or(0);
-    out.iter_mut().for_each(|x| *x = 0.0);
-    if c > 0 {
-        out[best] = 1.0;
-    }
-    out
+    w
 }
 
 /// argmin `w^T A w - 2 b^T w` subject to `sum w = 1` for a row-major m x m `a` (overwritten).
 fn constrained_solve(a: &mut [f64], b: &[f64], m: usize) -> Option<Vec<f64>> {
-    let original = a.to_vec();
+    let diag: Vec<f64> = (0..m).map(|i| a[i * m + i]).collect();
     if cholesky(a, m) {
         let x = cholesky_solve(a, b, m);
         let y = cholesky_solve(a, &vec![1.0; m], m);
@@ -295,12 +324,19 @@ fn constrained_solve(a: &mut [f64], b: &[f64], m: usize) -> Option<Vec<f64>> {
             return Some(x.iter().zip(&y).map(|(x, y)| x - mu * y).collect());
         }
     }
+    // The factor overwrote the lower triangle; the upper one and the diagonal give A back.
     // KKT: [A 1; 1^T 0] [w; mu] = [b; 1]
     let dim = m + 1;
     let mut k = vec![0.0; dim * dim];
     let mut r = vec![0.0; dim];
     for i in 0..m {
-        k[i * dim..i * dim + m].copy_from_slice(&original[i * m..(i + 1) * m]);
+        for j in 0..m {
+            k[i * dim + j] = match i.cmp(&j) {
+                std::cmp::Ordering::Equal => diag[i],
+                std::cmp::Ordering::Less => a[i * m + j],
+                std::cmp::Ordering::Greater => a[j * m + i],
+            };
+        }
         k[i * dim + m] = 1.0;
         k[m * dim + i] = 1.0;
         r[i] = b[i];
@@ -545,12 +581,64 @@ mod tests {
     }
 
     #[test]
+    fn simplex_qp_finds_the_best_point_of_the_simplex() {
+        // Against every support: the best feasible equality-constrained solution.
+        let c = 6;
+        for seed in 0..40u64 {
+            let r = |k: u64| (((seed * 131 + k) * 2_654_435_761) % 1000) as f64 / 500.0 - 1.0;
+            let bm: Vec<f64> = (0..c * c).map(|i| r(i as u64)).collect();
+            let mut q = vec![0.0; c * c];
+            for i in 0..c {
+                for j in 0..c {
+                    q[i * c + j] = (0..c).map(|k| bm[i * c + k] * bm[j * c + k]).sum::<f64>()
+                        + if i == j { 1e-3 } else { 0.0 };
+                }
+            }
+            let b: Vec<f64> = (0..c).map(|i| r(100 + i as u64)).collect();
+            let f = |w: &[f64]| {
+                (0..c)
+                    .map(|i| w[i] * ((0..c).map(|j| q[i * c + j] * w[j]).sum::<f64>() - 2.0 * b[i]))
+                    .sum::<f64>()
+            };
+            let mut best = f64::INFINITY;
+            for mask in 1..(1u32 << c) {
+                let idx: Vec<usize> = (0..c).filter(|i| mask >> i & 1 == 1).collect();
+                let m = idx.len();
+                let mut a: Vec<f64> = idx
+                    .iter()
+                    .flat_map(|&i| idx.iter().map(move |&j| (i, j)))
+                    .map(|(i, j)| q[i * c + j])
+                    .collect();
+                let rhs: Vec<f64> = idx.iter().map(|&i| b[i]).collect();
+                if let Some(z) = constrained_solve(&mut a, &rhs, m) {
+                    if z.iter().all(|&x| x >= 0.0) {
+                        let mut w = vec![0.0; c];
+                        idx.iter().zip(&z).for_each(|(&i, &x)| w[i] = x);
+                        best = best.min(f(&w));
+                    }
+                }
+            }
+            let w = simplex_qp(&q, &b, c, &[]);
+            // Any start reaches the same optimum.
+            let warm = simplex_qp(&q, &b, c, &[seed as usize % c, (seed as usize + 3) % c]);
+            assert!(f(&warm) <= best + 1e-9 * best.abs().max(1.0));
+            assert!(w.iter().all(|&x| x >= 0.0), "negative weight: {w:?}");
+            assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            assert!(
+                f(&w) <= best + 1e-9 * best.abs().max(1.0),
+                "{} against {best}",
+                f(&w)
+            );
+        }
+    }
+
+    #[test]
     fn simplex_qp_respects_constraints() {
         // Unconstrained optimum (2, -1) -> constrained to the simplex: (1, 0).
         let q = [1.0, 0.0, 0.0, 1.0];
-        let w = simplex_qp(&q, &[2.0, -1.0], 2);
+        let w = simplex_qp(&q, &[2.0, -1.0], 2, &[]);
         assert!((w[0] - 1.0).abs() < 1e-12 && w[1].abs() < 1e-12);
-        let w = simplex_qp(&q, &[0.7, 0.3], 2);
+        let w = simplex_qp(&q, &[0.7, 0.3], 2, &[1]);
         assert!((w[0] - 0.7).abs() < 1e-12 && (w[1] - 0.3).abs() < 1e-12);
     }
 

@@ -312,7 +312,16 @@ pub fn rig_motion(
         } else {
             st.rest
         };
-        let mut w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
+        let mut w = fit::fit_weights(
+            &bones,
+            &cur,
+            &cand,
+            &all_targets,
+            &poses,
+            &o.fit,
+            scale,
+            None,
+        );
         // The polish: LBS from one sampled frame cannot reproduce the others exactly (the
         // blended transform of an element is not a rigid one), so the rest shape is solved
         // too, now that the skeleton is fixed; the poses follow it on the subset.
@@ -330,7 +339,16 @@ pub fn rig_motion(
                 stabilise(&pb, &targets, &mut poses);
             }
             cur = fit::fit_rest(&bones, &rest, &w, &all_targets, &poses);
-            w = fit::fit_weights(&bones, &cur, &cand, &all_targets, &poses, &o.fit, scale);
+            w = fit::fit_weights(
+                &bones,
+                &cur,
+                &cand,
+                &all_targets,
+                &poses,
+                &o.fit,
+                scale,
+                Some(&w),
+            );
         }
         (w, cur)
     };
@@ -733,12 +751,15 @@ impl MergeSearch<'_> {
     /// The structural merge that raises the error least, if it (after a short refit, and
     /// refined pivots if need be) stays within the limit.
     fn best_merge(&self, bones: &Bones, st: &fit::Fit) -> Option<(Bones, fit::Fit)> {
+        // Each candidate's error from the unmerged fit's moments (see `merged_rmse`).
+        let pb = fit::Problem::new(bones, &st.rest, &st.w);
+        let fms = pb.frames_moments(self.targets);
         let (e, nb, s2) = (0..bones.len())
             .into_par_iter()
             .flat_map_iter(|j| merge::merges_at(bones, j))
             .map(|m| {
                 let s2 = carry_over(bones, st, &m);
-                (s2.rmse(&m.0, self.targets), m.0, s2)
+                (pb.merged_rmse(&fms, &m.0, &s2.poses, &m.1), m.0, s2)
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))?;
         if e <= self.limit {

@@ -581,6 +581,40 @@ fn parts_without_relative_motion_are_merged_not_split() {
     assert!(r.metrics.rmse_pct < 1.0, "rmse {}", r.metrics.rmse_pct);
 }
 
+#[test]
+fn merge_candidates_are_scored_from_the_unmerged_moments_exactly() {
+    // Every structural merge of a fitted 4-bone tube, scored from the unmerged fit's
+    // moments, against the RMSE of the carried-over fit on the merged skeleton.
+    let (b, pts, bone) = tube(4, 0.5, 0.1, 6, 12);
+    let off = DVec3::new(60.0, -20.0, 5.0);
+    let b = Bones {
+        joints: b.joints.iter().map(|j| *j + off).collect(),
+        ..b
+    };
+    let pts: Vec<DVec3> = pts.iter().map(|p| *p + off).collect();
+    let seq = skin_rigid(&b, &pts, &bone, &bending_poses(b.len(), 8, 0.5), 0.1);
+    let targets = frames_of(&seq);
+    let mut o = FitOptions::default();
+    o.hard_init = false;
+    let st = fit::fit(&b, &pts, &targets, &o, 2.0);
+    let pb = fit::Problem::new(&b, &st.rest, &st.w);
+    let fms = pb.frames_moments(&targets);
+    let mut tried = 0;
+    for j in 0..b.len() {
+        for m in super::merge::merges_at(&b, j) {
+            let s2 = super::carry_over(&b, &st, &m);
+            let want = s2.rmse(&m.0, &targets);
+            let ours = pb.merged_rmse(&fms, &m.0, &s2.poses, &m.1);
+            assert!(
+                (ours - want).abs() < 1e-7 * want,
+                "merge at {j}: {ours} from moments, {want} skinned"
+            );
+            tried += 1;
+        }
+    }
+    assert!(tried >= 4, "only {tried} merges");
+}
+
 /// Bones, bind-pose points, weights, poses and skinned frames of [`blended_tube`].
 type BlendedTube = (
     Bones,
