@@ -1202,6 +1202,120 @@ pub fn continuity_pass(pb: &Problem, targets: &[&[[f32; 3]]], poses: &mut [Pose]
 /// Levenberg-Marquardt iterations of a continuity re-fit.
 const CONTINUITY_ITERS: usize = 8;
 
+/// Sums over the frames that make an element's weight normal matrix cost per pair of its
+/// candidate bones, not per pair and frame. With d the rest position about the rest
+/// centroid and each frame's positions y about its targets' centroid (bone a moves d to
+/// R_a d + t_a), the residuals of candidates a and b give
+/// `Q_ab = sum_f (R_a d + t_a - y).(R_b d + t_b - y)
+///       = d.C_ab d + d.(E_ab - r_a) + d.(E_ba - r_b) + T_ab - s_a - s_b + sum_f |y|^2`
+/// with per bone pair `C_ab = sum R_a^T R_b`, `E_ab = sum R_a^T t_b`, `T_ab = sum t_a.t_b`, and
+/// per element `r_a = sum R_a^T y`, `s_a = sum t_a.y`.
+struct FrameSums {
+    bones: usize,
+    centroid: DVec3,
+    /// Per frame: R_a^T and t_a of every bone, and the targets' centroid.
+    frames: Vec<(Vec<DMat3>, Vec<DVec3>, DVec3)>,
+    /// Per bone pair (a, b), row-major: C_ab, E_ab and T_ab.
+    c: Vec<DMat3>,
+    e: Vec<DVec3>,
+    t: Vec<f64>,
+}
+
+impl FrameSums {
+    fn new(b: &Bones, rest: &[DVec3], targets: &[&[[f32; 3]]], poses: &[Pose]) -> FrameSums {
+        let nb = b.len();
+        let centroid = rest.iter().sum::<DVec3>() / rest.len().max(1) as f64;
+        let frames: Vec<(Vec<DMat3>, Vec<DVec3>, DVec3)> = targets
+            .par_iter()
+            .zip(poses)
+            .map(|(tgt, p)| {
+                let o = tgt.iter().map(|x| v(*x)).sum::<DVec3>() / tgt.len().max(1) as f64;
+                let g = globals(b, p);
+                let rt = g
+                    .iter()
+                    .map(|x| DMat3::from_quat(x.r).transpose())
+                    .collect();
+                let t = g.iter().map(|x| x.apply(centroid) - o).collect();
+                (rt, t, o)
+            })
+            .collect();
+        let mut out = FrameSums {
+            bones: nb,
+            centroid,
+            c: vec![DMat3::ZERO; nb * nb],
+            e: vec![DVec3::ZERO; nb * nb],
+            t: vec![0.0; nb * nb],
+            frames: Vec::new(),
+        };
+        for (rt, t, _) in &frames {
+            for a in 0..nb {
+                for bb in 0..nb {
+                    let x = a * nb + bb;
+                    out.c[x] += rt[a] * rt[bb].transpose();
+                    out.e[x] += rt[a] * t[bb];
+                    out.t[x] += t[a].dot(t[bb]);
+                }
+            }
+        }
+        out.frames = frames;
+        out
+    }
+
+    /// Row-major c x c matrix `Q_ab` of element i at rest position `x` over candidates
+    /// `bones`.
+    fn normal_matrix(
+        &self,
+        i: usize,
+        x: DVec3,
+        bones: &[u32],
+        targets: &[&[[f32; 3]]],
+    ) -> Vec<f64> {
+        let c = bones.len();
+        let d = x - self.centroid;
+        let (mut r, mut s) = (vec![DVec3::ZERO; c], vec![0.0; c]);
+        let mut yy = 0.0;
+        for ((rt, t, o), tgt) in self.frames.iter().zip(targets) {
+            let y = v(tgt[i]) - *o;
+            yy += y.length_squared();
+            for (a, &bj) in bones.iter().enumerate() {
+                r[a] += rt[bj as usize] * y;
+                s[a] += t[bj as usize].dot(y);
+            }
+        }
+        let mut q = vec![0.0; c * c];
+        for a in 0..c {
+            let ba = bones[a] as usize;
+            for bb in a..c {
+                let bbb = bones[bb] as usize;
+                let (x, xt) = (ba * self.bones + bbb, bbb * self.bones + ba);
+                let val = d.dot(self.c[x] * d)
+                    + d.dot(self.e[x] - r[a])
+                    + d.dot(self.e[xt] - r[bb])
+                    + self.t[x]
+                    - s[a]
+                    - s[bb]
+                    + yy;
+                q[a * c + bb] = val;
+                q[bb * c + a] = val;
+            }
+        }
+        q
+    }
+}
+
+/// Element i's weight normal matrix over candidate `bones` (for tests).
+#[cfg(test)]
+pub(super) fn weight_normal_matrix(
+    b: &Bones,
+    rest: &[DVec3],
+    targets: &[&[[f32; 3]]],
+    poses: &[Pose],
+    i: usize,
+    bones: &[u32],
+) -> Vec<f64> {
+    FrameSums::new(b, rest, targets, poses).normal_matrix(i, rest[i], bones, targets)
+}
+
 /// Solves the weights of every element over its candidate bones given the poses; `prev`
 /// (weights of the same elements from an earlier solve) only speeds the solve up.
 #[allow(clippy::too_many_arguments)]
@@ -1215,33 +1329,16 @@ pub fn fit_weights(
     diag: f64,
     prev: Option<&Weights>,
 ) -> Weights {
-    let gs: Vec<Vec<Rigid>> = poses.iter().map(|p| globals(b, p)).collect();
     let c = cand.c;
     let k = o.k.max(1);
     let lam = (o.ridge * diag).powi(2) * targets.len().max(1) as f64;
+    let sums = FrameSums::new(b, rest, targets, poses);
     let rows: Vec<(Vec<u32>, Vec<f64>)> = (0..rest.len())
         .into_par_iter()
         .map(|i| {
             let bones = &cand.bone[i * c..(i + 1) * c];
             let prior = &cand.rbf[i * c..(i + 1) * c];
-            let mut q = vec![0.0; c * c];
-            let mut cols = vec![DVec3::ZERO; c];
-            for (f, tgt) in targets.iter().enumerate() {
-                let vt = v(tgt[i]);
-                for (col, &bj) in cols.iter_mut().zip(bones) {
-                    *col = gs[f][bj as usize].apply(rest[i]) - vt;
-                }
-                for a in 0..c {
-                    for bb in a..c {
-                        q[a * c + bb] += cols[a].dot(cols[bb]);
-                    }
-                }
-            }
-            for a in 0..c {
-                for bb in 0..a {
-                    q[a * c + bb] = q[bb * c + a];
-                }
-            }
+            let q = sums.normal_matrix(i, rest[i], bones, targets);
             let solve = |idx: &[usize], start: &[usize]| {
                 let m = idx.len();
                 let mut qq = vec![0.0; m * m];

@@ -615,6 +615,45 @@ fn merge_candidates_are_scored_from_the_unmerged_moments_exactly() {
     assert!(tried >= 4, "only {tried} merges");
 }
 
+#[test]
+fn weight_normal_matrices_from_frame_sums_equal_the_residual_products() {
+    // Far from the origin, so the sums must be taken about nearby points to keep precision.
+    let (b, pts, bone) = tube(3, 0.5, 0.1, 4, 8);
+    let off = DVec3::new(-500.0, 250.0, 80.0);
+    let b = Bones {
+        joints: b.joints.iter().map(|j| *j + off).collect(),
+        ..b
+    };
+    let pts: Vec<DVec3> = pts.iter().map(|p| *p + off).collect();
+    let truth = bending_poses(b.len(), 6, 0.6);
+    let seq = skin_rigid(&b, &pts, &bone, &truth, 0.1);
+    let targets = frames_of(&seq);
+    // Slightly wrong poses, so that no residual vanishes.
+    let poses = bending_poses(b.len(), 6, 0.55);
+    let gs: Vec<Vec<super::math::Rigid>> = poses.iter().map(|p| globals(&b, p)).collect();
+    let bones = [1u32, 2, 3, 0];
+    for i in [0, 17, pts.len() - 1] {
+        let q = fit::weight_normal_matrix(&b, &pts, &targets, &poses, i, &bones);
+        for (a, &ba) in bones.iter().enumerate() {
+            for (c, &bc) in bones.iter().enumerate() {
+                let want: f64 = targets
+                    .iter()
+                    .zip(&gs)
+                    .map(|(t, g)| {
+                        let y = super::math::v(t[i]);
+                        (g[ba as usize].apply(pts[i]) - y).dot(g[bc as usize].apply(pts[i]) - y)
+                    })
+                    .sum();
+                let got = q[a * bones.len() + c];
+                assert!(
+                    (got - want).abs() < 1e-9 * (1.0 + want.abs()),
+                    "element {i}, bones {ba} {bc}: {got} against {want}"
+                );
+            }
+        }
+    }
+}
+
 /// Bones, bind-pose points, weights, poses and skinned frames of [`blended_tube`].
 type BlendedTube = (
     Bones,
