@@ -322,11 +322,6 @@ pub struct Problem<'a> {
     tout: Vec<usize>,
     /// Bones of each subtree.
     sub_bones: Vec<Vec<usize>>,
-    /// Where each unknown of the joint problem goes in the order its normal equations are
-    /// factored: a bone couples with its ancestors and descendants (and bones it blends
-    /// with), so with subtrees contiguous and leaves first the rows start late and the
-    /// factor costs the sum of squared subtree sizes, not the cube of the bone count.
-    lm_order: Vec<usize>,
     /// Distinct ordered pairs of bones that influence one element together (a bone with
     /// itself included).
     pairs: Vec<(u32, u32)>,
@@ -391,7 +386,6 @@ impl<'a> Problem<'a> {
         let n = bones.len();
         let children = bones.children();
         let (mut tin, mut tout) = (vec![0; n], vec![0; n]);
-        let mut post = Vec::with_capacity(n);
         let mut clock = 0;
         let mut stack: Vec<(usize, bool)> = (0..n)
             .filter(|&j| bones.parents[j].is_none())
@@ -400,7 +394,6 @@ impl<'a> Problem<'a> {
         while let Some((j, done)) = stack.pop() {
             if done {
                 tout[j] = clock;
-                post.push(j);
                 continue;
             }
             tin[j] = clock;
@@ -479,13 +472,6 @@ impl<'a> Problem<'a> {
                 m.n += p.n;
             }
         }
-        // Subtrees contiguous and children first, the root translation last.
-        let mut lm_order = vec![0; 3 * n + 3];
-        for (at, &j) in post.iter().chain(std::iter::once(&n)).enumerate() {
-            for r in 0..3 {
-                lm_order[3 * j + r] = 3 * at + r;
-            }
-        }
         Problem {
             bones,
             rest,
@@ -493,7 +479,6 @@ impl<'a> Problem<'a> {
             tin,
             tout,
             sub_bones,
-            lm_order,
             pairs,
             pairs_from,
             moments,
@@ -956,33 +941,21 @@ impl<'a> Problem<'a> {
                     }
                 }
             }
-            let ord = &self.lm_order;
-            let mut sorted = vec![0.0; np * np];
-            for (r, row) in jtj.chunks_exact(np).enumerate() {
-                let out = &mut sorted[ord[r] * np..(ord[r] + 1) * np];
-                for (c, x) in row.iter().enumerate() {
-                    out[ord[c]] = *x;
-                }
-            }
-            let mut rhs = vec![0.0; np];
-            for (r, x) in jte.iter().enumerate() {
-                rhs[ord[r]] = -x;
-            }
-            let diag_max = (0..np)
-                .map(|d| jtj[d * np + d])
-                .fold(0.0f64, f64::max)
-                .max(1e-300);
             let mut accepted = false;
             for _ in 0..6 {
-                let mut a = sorted.clone();
+                let mut a = jtj.clone();
+                let diag_max = (0..np)
+                    .map(|d| jtj[d * np + d])
+                    .fold(0.0f64, f64::max)
+                    .max(1e-300);
                 for d in 0..np {
-                    a[d * np + d] += lambda * sorted[d * np + d] + 1e-12 * diag_max;
+                    a[d * np + d] += lambda * jtj[d * np + d] + 1e-12 * diag_max;
                 }
-                let Some(sol) = solve_spd(&mut a, &rhs, np) else {
+                let rhs: Vec<f64> = jte.iter().map(|x| -x).collect();
+                let Some(step) = solve_spd(&mut a, &rhs, np) else {
                     lambda *= 10.0;
                     continue;
                 };
-                let step: Vec<f64> = ord.iter().map(|&r| sol[r]).collect();
                 let mut g2 = g.clone();
                 self.apply_step(&mut g2, &step);
                 let e2 = self.sse_of(fm, &g2) + prior_cost(&g2, &mu);

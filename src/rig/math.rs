@@ -315,9 +315,9 @@ pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
 /// argmin `w^T A w - 2 b^T w` subject to `sum w = 1` for a row-major m x m `a` (overwritten).
 fn constrained_solve(a: &mut [f64], b: &[f64], m: usize) -> Option<Vec<f64>> {
     let diag: Vec<f64> = (0..m).map(|i| a[i * m + i]).collect();
-    if let Some(start) = cholesky(a, m) {
-        let x = cholesky_solve(a, &start, b, m);
-        let y = cholesky_solve(a, &start, &vec![1.0; m], m);
+    if cholesky(a, m) {
+        let x = cholesky_solve(a, b, m);
+        let y = cholesky_solve(a, &vec![1.0; m], m);
         let sy: f64 = y.iter().sum();
         if sy > 0.0 {
             let mu = (x.iter().sum::<f64>() - 1.0) / sy;
@@ -384,32 +384,24 @@ pub fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
 }
 
 /// Cholesky solve of a symmetric positive definite row-major n x n system (half the work
-/// of [`solve_dense`], less for a matrix whose rows start late: see [`cholesky`]); None when
-/// a pivot is not clearly positive (singular or indefinite).
+/// of [`solve_dense`]); None when a pivot is not clearly positive (singular or indefinite).
 pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
-    cholesky(a, n).map(|start| cholesky_solve(a, &start, b, n))
+    cholesky(a, n).then(|| cholesky_solve(a, b, n))
 }
 
-/// Cholesky factor L (a = L L^T) in the lower triangle of row-major `a`, in place, and the
-/// first column of each row that is not zero. The factor keeps that envelope (no fill
-/// before a row's first entry), so only it is worked on: a matrix ordered so that its rows
-/// start late (a tree's leaves first) costs the sum of its squared row widths, not n^3.
-/// None when a pivot is not clearly positive (singular or indefinite).
-fn cholesky(a: &mut [f64], n: usize) -> Option<Vec<usize>> {
+/// Cholesky factor L (a = L L^T) in the lower triangle of row-major `a`, in place; false
+/// when a pivot is not clearly positive (singular or indefinite).
+fn cholesky(a: &mut [f64], n: usize) -> bool {
     let scale = (0..n)
         .fold(0.0f64, |m, i| m.max(a[i * n + i].abs()))
         .max(1e-300);
-    let start: Vec<usize> = (0..n)
-        .map(|i| (0..i).find(|&j| a[i * n + j] != 0.0).unwrap_or(i))
-        .collect();
     for i in 0..n {
-        for j in start[i]..=i {
+        for j in 0..=i {
             let (ri, rj) = (i * n, j * n);
-            let k0 = start[i].max(start[j]);
-            let s = a[ri + j] - dot(&a[ri + k0..ri + j], &a[rj + k0..rj + j]);
+            let s = a[ri + j] - dot(&a[ri..ri + j], &a[rj..rj + j]);
             if i == j {
                 if s <= 1e-13 * scale {
-                    return None;
+                    return false;
                 }
                 a[ri + i] = s.sqrt();
             } else {
@@ -417,23 +409,19 @@ fn cholesky(a: &mut [f64], n: usize) -> Option<Vec<usize>> {
             }
         }
     }
-    Some(start)
+    true
 }
 
-/// Solves L L^T x = b with the factor and envelope from [`cholesky`].
-fn cholesky_solve(l: &[f64], start: &[usize], b: &[f64], n: usize) -> Vec<f64> {
+/// Solves L L^T x = b with the factor from [`cholesky`].
+fn cholesky_solve(l: &[f64], b: &[f64], n: usize) -> Vec<f64> {
     let mut x = b.to_vec();
     for i in 0..n {
-        let s = x[i] - dot(&l[i * n + start[i]..i * n + i], &x[start[i]..i]);
+        let s = x[i] - dot(&l[i * n..i * n + i], &x[..i]);
         x[i] = s / l[i * n + i];
     }
-    // L^T x = y, by columns of L: once x[i] is known, take it out of the rows it touches.
     for i in (0..n).rev() {
-        x[i] /= l[i * n + i];
-        let xi = x[i];
-        for k in start[i]..i {
-            x[k] -= l[i * n + k] * xi;
-        }
+        let s = x[i] - (i + 1..n).map(|k| l[k * n + i] * x[k]).sum::<f64>();
+        x[i] = s / l[i * n + i];
     }
     x
 }
@@ -491,31 +479,6 @@ mod tests {
             sing[k * n + 2] = 0.0;
         }
         assert!(solve_spd(&mut sing, &rhs, n).is_none());
-    }
-
-    #[test]
-    fn cholesky_within_the_envelope_matches_elimination() {
-        // Rows that start late, with zeros inside the envelope too (the pattern of a tree's
-        // normal equations, leaves first): the factor must fill inside the envelope.
-        let n = 12;
-        let start = [0, 0, 2, 2, 1, 5, 5, 0, 8, 8, 3, 0];
-        let mut a = vec![0.0; n * n];
-        for i in 0..n {
-            for j in start[i]..i {
-                if (i + j) % 3 != 0 {
-                    let x = ((i * 7 + j * 3) % 5) as f64 * 0.3 - 0.6;
-                    a[i * n + j] = x;
-                    a[j * n + i] = x;
-                }
-            }
-            a[i * n + i] = 4.0 + i as f64 * 0.1;
-        }
-        let rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
-        let x = solve_spd(&mut a.clone(), &rhs, n).expect("positive definite");
-        let y = solve_dense(&mut a.clone(), &mut rhs.clone(), n).expect("regular");
-        for (p, q) in x.iter().zip(&y) {
-            assert!((p - q).abs() < 1e-12 * (1.0 + q.abs()), "{p} vs {q}");
-        }
     }
 
     fn rot_err(a: DQuat, b: DQuat) -> f64 {
