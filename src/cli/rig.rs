@@ -36,7 +36,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3)]
     pub refine_rounds: usize,
     /// Rounds of bone splits where the fit is worst (joints the skeleton missed; 0: none).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = RigOptions::default().split_rounds)]
     pub split_rounds: usize,
     /// Outer iterations of the warm refit after each pivot refinement and merge round.
     #[arg(long, default_value_t = 3)]
@@ -150,7 +150,7 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_values_t = vec![1, 4])]
     pub iters: Vec<usize>,
     /// Rounds of bone splits (as `riggs rig --split-rounds`).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = RigOptions::default().split_rounds)]
     pub split_rounds: usize,
     /// Also rig the shared glTF assets (CesiumMan, RiggedFigure) when ../shared is present
     /// (`--assets false` skips them).

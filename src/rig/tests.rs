@@ -456,16 +456,8 @@ fn scene_scale_does_not_change_the_relative_error_or_the_joints() {
     let (_, seq) = tube_sequence(&bending_poses(3, 12, 0.8));
     let o = super::RigOptions::default();
     let base = super::rig_motion(&seq, None, None, None, &o).unwrap();
-    eprintln!(
-        "DBG base {} {} {:?}",
-        base.metrics.joints, base.metrics.rmse_pct, base.rig.skeleton.parents
-    );
     for s in [1e-3f32, 1e4] {
         let r = super::rig_motion(&scaled(&seq, s), None, None, None, &o).unwrap();
-        eprintln!(
-            "DBG {s} {} {} {:?}",
-            r.metrics.joints, r.metrics.rmse_pct, r.rig.skeleton.parents
-        );
         // f32 rounding already changes the candidate skeleton (41-48 joints before
         // merging), so a merge on the edge of the tolerance may go either way.
         assert!(
