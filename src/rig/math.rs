@@ -260,18 +260,26 @@ pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
     let scale = (0..c)
         .fold(0.0f64, |m, i| m.max(q[i * c + i].abs()))
         .max(1e-300);
-    let mut sys = Vec::with_capacity(c * c);
-    let mut rhs = Vec::with_capacity(c);
-    for _ in 0..4 * c {
+    // Buffers reused over the iterations (the systems are tiny; allocation would dominate).
+    let (mut sys, mut rhs) = (Vec::with_capacity(c * c), Vec::with_capacity(c));
+    let (mut z, mut y) = (Vec::with_capacity(c), Vec::with_capacity(c));
+    let fill = |sys: &mut Vec<f64>, free: &[usize]| {
         sys.clear();
-        for &i in &free {
+        for &i in free {
             sys.extend(free.iter().map(|&j| q[i * c + j]));
         }
+    };
+    for _ in 0..4 * c {
+        fill(&mut sys, &free);
         rhs.clear();
         rhs.extend(free.iter().map(|&i| b[i]));
-        let Some(z) = constrained_solve(&mut sys, &rhs, free.len()) else {
-            break;
-        };
+        if !constrained_spd(&mut sys, &rhs, free.len(), &mut z, &mut y) {
+            fill(&mut sys, &free);
+            match constrained_kkt(&sys, &rhs, free.len()) {
+                Some(s) => z = s,
+                None => break,
+            }
+        }
         if z.iter().all(|&x| x >= 0.0) {
             for (&i, &x) in free.iter().zip(&z) {
                 w[i] = x;
@@ -312,31 +320,36 @@ pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
     w
 }
 
-/// argmin `w^T A w - 2 b^T w` subject to `sum w = 1` for a row-major m x m `a` (overwritten).
-fn constrained_solve(a: &mut [f64], b: &[f64], m: usize) -> Option<Vec<f64>> {
-    let diag: Vec<f64> = (0..m).map(|i| a[i * m + i]).collect();
-    if cholesky(a, m) {
-        let x = cholesky_solve(a, b, m);
-        let y = cholesky_solve(a, &vec![1.0; m], m);
-        let sy: f64 = y.iter().sum();
-        if sy > 0.0 {
-            let mu = (x.iter().sum::<f64>() - 1.0) / sy;
-            return Some(x.iter().zip(&y).map(|(x, y)| x - mu * y).collect());
-        }
+/// argmin `w^T A w - 2 b^T w` subject to `sum w = 1` into `w`: `w = A^-1 (b - mu 1)` with mu
+/// set by the sum, from one Cholesky factor of the row-major m x m `a` (overwritten; `y`
+/// is scratch). False when `a` is not clearly positive definite.
+fn constrained_spd(a: &mut [f64], b: &[f64], m: usize, w: &mut Vec<f64>, y: &mut Vec<f64>) -> bool {
+    if !cholesky(a, m) {
+        return false;
     }
-    // The factor overwrote the lower triangle; the upper one and the diagonal give A back.
-    // KKT: [A 1; 1^T 0] [w; mu] = [b; 1]
+    w.clear();
+    w.extend_from_slice(b);
+    cholesky_solve(a, w, m);
+    y.clear();
+    y.resize(m, 1.0);
+    cholesky_solve(a, y, m);
+    let sy: f64 = y.iter().sum();
+    if !(sy > 0.0) {
+        return false;
+    }
+    let mu = (w.iter().sum::<f64>() - 1.0) / sy;
+    w.iter_mut().zip(y.iter()).for_each(|(w, y)| *w -= mu * y);
+    true
+}
+
+/// The same by elimination of the bordered system `[A 1; 1^T 0] [w; mu] = [b; 1]`, for a
+/// matrix the Cholesky factor refuses.
+fn constrained_kkt(a: &[f64], b: &[f64], m: usize) -> Option<Vec<f64>> {
     let dim = m + 1;
     let mut k = vec![0.0; dim * dim];
     let mut r = vec![0.0; dim];
     for i in 0..m {
-        for j in 0..m {
-            k[i * dim + j] = match i.cmp(&j) {
-                std::cmp::Ordering::Equal => diag[i],
-                std::cmp::Ordering::Less => a[i * m + j],
-                std::cmp::Ordering::Greater => a[j * m + i],
-            };
-        }
+        k[i * dim..i * dim + m].copy_from_slice(&a[i * m..(i + 1) * m]);
         k[i * dim + m] = 1.0;
         k[m * dim + i] = 1.0;
         r[i] = b[i];
@@ -386,7 +399,11 @@ pub fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
 /// Cholesky solve of a symmetric positive definite row-major n x n system (half the work
 /// of [`solve_dense`]); None when a pivot is not clearly positive (singular or indefinite).
 pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
-    cholesky(a, n).then(|| cholesky_solve(a, b, n))
+    cholesky(a, n).then(|| {
+        let mut x = b.to_vec();
+        cholesky_solve(a, &mut x, n);
+        x
+    })
 }
 
 /// Cholesky factor L (a = L L^T) in the lower triangle of row-major `a`, in place; false
@@ -412,9 +429,8 @@ fn cholesky(a: &mut [f64], n: usize) -> bool {
     true
 }
 
-/// Solves L L^T x = b with the factor from [`cholesky`].
-fn cholesky_solve(l: &[f64], b: &[f64], n: usize) -> Vec<f64> {
-    let mut x = b.to_vec();
+/// Solves L L^T x = b in place (`x` holds b) with the factor from [`cholesky`].
+fn cholesky_solve(l: &[f64], x: &mut [f64], n: usize) {
     for i in 0..n {
         let s = x[i] - dot(&l[i * n..i * n + i], &x[..i]);
         x[i] = s / l[i * n + i];
@@ -423,7 +439,6 @@ fn cholesky_solve(l: &[f64], b: &[f64], n: usize) -> Vec<f64> {
         let s = x[i] - (i + 1..n).map(|k| l[k * n + i] * x[k]).sum::<f64>();
         x[i] = s / l[i * n + i];
     }
-    x
 }
 
 /// Dot product with four running sums (lets the compiler use vector registers).
@@ -604,13 +619,13 @@ mod tests {
             for mask in 1..(1u32 << c) {
                 let idx: Vec<usize> = (0..c).filter(|i| mask >> i & 1 == 1).collect();
                 let m = idx.len();
-                let mut a: Vec<f64> = idx
+                let a: Vec<f64> = idx
                     .iter()
                     .flat_map(|&i| idx.iter().map(move |&j| (i, j)))
                     .map(|(i, j)| q[i * c + j])
                     .collect();
                 let rhs: Vec<f64> = idx.iter().map(|&i| b[i]).collect();
-                if let Some(z) = constrained_solve(&mut a, &rhs, m) {
+                if let Some(z) = constrained_kkt(&a, &rhs, m) {
                     if z.iter().all(|&x| x >= 0.0) {
                         let mut w = vec![0.0; c];
                         idx.iter().zip(&z).for_each(|(&i, &x)| w[i] = x);
