@@ -312,16 +312,10 @@ pub fn rig_motion(
         } else {
             st.rest
         };
-        let mut w = fit::fit_weights(
-            &bones,
-            &cur,
-            &cand,
-            &all_targets,
-            &poses,
-            &o.fit,
-            scale,
-            None,
-        );
+        let weights = |cur: &[DVec3], poses: &[Pose], prev: Option<&fit::Weights>| {
+            fit::fit_weights(&bones, cur, &cand, &all_targets, poses, &o.fit, scale, prev)
+        };
+        let mut w = weights(&cur, &poses, None);
         // The polish: LBS from one sampled frame cannot reproduce the others exactly (the
         // blended transform of an element is not a rigid one), so the rest shape is solved
         // too, now that the skeleton is fixed; the poses follow it on the subset.
@@ -339,16 +333,7 @@ pub fn rig_motion(
                 stabilise(&pb, &targets, &mut poses);
             }
             cur = fit::fit_rest(&bones, &rest, &w, &all_targets, &poses);
-            w = fit::fit_weights(
-                &bones,
-                &cur,
-                &cand,
-                &all_targets,
-                &poses,
-                &o.fit,
-                scale,
-                Some(&w),
-            );
+            w = weights(&cur, &poses, Some(&w));
         }
         (w, cur)
     };
