@@ -361,6 +361,14 @@ pub struct FrameMoments {
     yy: f64,
 }
 
+impl FrameMoments {
+    /// Sum of w_s x_s y^T over bone a's influences, x_s its world position with the rest
+    /// centroid placed at `t` (rotation `r`).
+    fn placed(&self, a: usize, r: DMat3, t: DVec3) -> DMat3 {
+        r * self.dy[a] + outer(t, self.y[a])
+    }
+}
+
 /// A bone pair's moments in the world, relative to a point: sum of w_s w_t x_s x_t^T and the
 /// first moments of each side.
 struct WorldPair {
@@ -532,6 +540,13 @@ impl<'a> Problem<'a> {
         (rot, at)
     }
 
+    /// The trace of pair q's world moment (see [`Self::world_pair`]): the sum of w_s w_t
+    /// x_s . x_t, without the rest of the matrix.
+    fn pair_trace(&self, q: usize, ra: DMat3, rb: DMat3, ta: DVec3, tb: DVec3) -> f64 {
+        let m = &self.moments[q];
+        frobenius(ra * m.dd, rb) + (ra * m.d).dot(tb) + ta.dot(rb * m.d) + ta.dot(tb) * m.n
+    }
+
     /// Pair q's world moments with the centroid placed at `ta` (bone a) and `tb` (bone b),
     /// relative to the same point.
     fn world_pair(&self, q: usize, ra: DMat3, rb: DMat3, ta: DVec3, tb: DVec3) -> WorldPair {
@@ -620,7 +635,7 @@ impl<'a> Problem<'a> {
         let (mut s2, mut sa, mut sb) = (0.0, DVec3::ZERO, DVec3::ZERO);
         for &a in &self.sub_bones[j] {
             let ta = at[a] - c;
-            h += rot[a] * fm.dy[a] + outer(ta, fm.y[a]);
+            h += fm.placed(a, rot[a], ta);
             sb += fm.y[a];
             for &q in &self.pairs_from[a] {
                 let q = q as usize;
@@ -631,12 +646,7 @@ impl<'a> Problem<'a> {
                 h -= outer(xa, co);
                 sb -= co * mo.n;
                 if self.below(j, bb) {
-                    // The trace of the pair's world moment (see `world_pair`).
-                    let (am, bm) = (rot[a] * mo.d, rot[bb] * mo.d);
-                    spread += frobenius(rot[a] * mo.dd, rot[bb])
-                        + am.dot(tb)
-                        + ta.dot(bm)
-                        + ta.dot(tb) * mo.n;
+                    spread += self.pair_trace(q, rot[a], rot[bb], ta, tb);
                     s2 += mo.n;
                     sa += xa;
                 } else {
@@ -705,18 +715,15 @@ impl<'a> Problem<'a> {
         let pairs: f64 = self
             .pairs
             .iter()
-            .zip(&self.moments)
-            .map(|(&(a, b), m)| {
+            .enumerate()
+            .map(|(q, &(a, b))| {
                 let (a, b) = (a as usize, b as usize);
-                frobenius(rot[a] * m.dd, rot[b])
-                    + (rot[a] * m.d).dot(at[b])
-                    + at[a].dot(rot[b] * m.d)
-                    + at[a].dot(at[b]) * m.n
+                self.pair_trace(q, rot[a], rot[b], at[a], at[b])
             })
             .sum();
         let cross: f64 = (0..rot.len())
             .map(|a| {
-                let m = rot[a] * fm.dy[a] + outer(at[a], fm.y[a]);
+                let m = fm.placed(a, rot[a], at[a]);
                 m.x_axis.x + m.y_axis.y + m.z_axis.z
             })
             .sum();
@@ -766,7 +773,7 @@ impl<'a> Problem<'a> {
         let at: Vec<DVec3> = at.iter().map(|x| *x - o).collect();
         let mut full = vec![PairMoments::default(); nb * nb];
         let mut bones_m = vec![BoneMoments::default(); nb];
-        // Sum over elements of the weight total times the residual, and of its square.
+        // Sums over elements of the weight total times the residual, and of the total squared.
         let (mut esum, mut wsum) = (DVec3::ZERO, 0.0);
         for (q, &(u, vv)) in self.pairs.iter().enumerate() {
             let (u, vv) = (u as usize, vv as usize);
@@ -787,7 +794,7 @@ impl<'a> Problem<'a> {
             wsum += n;
         }
         for (a, bm) in bones_m.iter_mut().enumerate() {
-            bm.xe -= cross_of(rot[a] * fm.dy[a] + outer(at[a], fm.y[a]));
+            bm.xe -= cross_of(fm.placed(a, rot[a], at[a]));
             bm.we -= fm.y[a];
             esum -= fm.y[a];
         }
