@@ -160,6 +160,18 @@ impl Weights {
         }
         s
     }
+    /// Every element wholly on its dominant bone.
+    pub fn hardened(&self) -> Weights {
+        let mut out = self.clone();
+        for i in 0..self.len() {
+            let d = self.dominant(i) as u32;
+            for s in 0..self.k {
+                out.bone[i * self.k + s] = if s == 0 { d } else { 0 };
+                out.w[i * self.k + s] = if s == 0 { 1.0 } else { 0.0 };
+            }
+        }
+        out
+    }
     /// The bone with the largest weight of element i.
     pub fn dominant(&self, i: usize) -> usize {
         (0..self.k)

@@ -76,6 +76,27 @@ pub fn reattach(b: &Bones, j: usize, target: usize, weak: &[bool]) -> Option<Mer
     apply(b, &gone, c, Some((j, Some(target))))
 }
 
+/// Leaf `j` folded into `target` (a bone on another branch that moves with it), with the
+/// bones above j that `weak` marks and that carry no other child: a part split over two
+/// branches of nearly empty bones becomes one bone again. `None` unless j is a leaf below a
+/// weak bone and `target` is neither j nor on that chain.
+pub fn fold(b: &Bones, j: usize, target: usize, weak: &[bool]) -> Option<Merge> {
+    let children = b.children();
+    if j == target || !children.get(j)?.is_empty() {
+        return None;
+    }
+    let mut gone = vec![j];
+    let mut c = b.parents[j]?;
+    while weak[c] && children[c].len() == 1 && b.parents[c].is_some() {
+        gone.push(c);
+        c = b.parents[c]?;
+    }
+    if gone.len() == 1 || gone.contains(&target) {
+        return None;
+    }
+    apply(b, &gone, target, None)
+}
+
 /// Removes the joints `gone`, hands their elements to `heir` and reparents one bone.
 fn apply(
     b: &Bones,

@@ -61,6 +61,16 @@ pub struct RigOptions {
     pub split_rounds: usize,
     /// A split is kept when it lowers the fitting RMSE by at least this fraction.
     pub split_gain: f64,
+    /// A split must also lower it by this fraction of the diagonal: smaller gains the merge tolerance
+    /// mostly gives back, so they only add joints (RiggedFigure: a third split round added 3
+    /// joints for 0.032 -> 0.019 % of the diagonal).
+    pub split_floor: f64,
+    /// Levenberg-Marquardt iterations per frame in the structure search (the first fit,
+    /// pivots, splits, merges); the final refit and the polish use `fit.gn_iters`. Two
+    /// leave the search's fits less settled into the current structure, so more splits
+    /// pay off (CesiumMan over ten prior strengths: 0.158 -> 0.115 % mean RMSE with 4 split
+    /// rounds).
+    pub search_gn_iters: usize,
     /// Outer iterations of the warm refit after each refinement round and after merging.
     pub refine_iters: usize,
     /// Leave every n-th frame out of the fit to measure interpolation error (0: none).
@@ -83,8 +93,10 @@ impl Default for RigOptions {
             merge_rounds: 3,
             refine_joints: true,
             refine_rounds: 3,
-            split_rounds: 3,
+            split_rounds: 4,
             split_gain: 0.1,
+            split_floor: 1e-4,
+            search_gn_iters: 2,
             refine_iters: 2,
             holdout_every: 5,
             motion_labels: false,
@@ -257,20 +269,27 @@ pub fn rig_motion(
     // bend and which move together); one full refit brings back the others.
     let search = Strided::new(&targets);
     let ct = &search.targets;
-    let mut st = fit::fit(&bones, &sub.rest, ct, &o.fit, scale);
+    let so = &RigOptions {
+        fit: FitOptions {
+            gn_iters: o.search_gn_iters,
+            ..o.fit.clone()
+        },
+        ..o.clone()
+    };
+    let mut st = fit::fit(&bones, &sub.rest, ct, &so.fit, scale);
     let mut err = st.rmse(&bones, ct);
-    if o.refine_joints && bones.len() > 1 {
+    if so.refine_joints && bones.len() > 1 {
         // Pivots from the motion, iterated; each round is kept only when it lowers the error.
-        for _ in 0..o.refine_rounds {
+        for _ in 0..so.refine_rounds {
             let refined = fit::refine_joints(&bones, &st.rest, &st.w, ct);
             let s2 = fit::fit_warm(
                 &refined,
                 &sub.rest,
                 ct,
-                &o.fit,
+                &so.fit,
                 scale,
                 st.clone(),
-                o.refine_iters,
+                so.refine_iters,
             );
             let e2 = s2.rmse(&refined, ct);
             if e2 >= err {
@@ -279,11 +298,11 @@ pub fn rig_motion(
             (bones, st, err) = (refined, s2, e2);
         }
     }
-    if o.split_rounds > 0 && bones.len() > 1 {
-        (bones, st, _) = split_rounds(bones, st, err, &sub.rest, ct, o, scale);
+    if so.split_rounds > 0 && bones.len() > 1 {
+        (bones, st, _) = split_rounds(bones, st, err, &sub.rest, ct, so, scale);
     }
     step("fit", &mut lap);
-    (bones, st) = merge_rounds(bones, st, &sub.rest, ct, o, scale);
+    (bones, st) = merge_rounds(bones, st, &sub.rest, ct, so, scale);
     if search.stride > 1 {
         let full = search.unstride(st, targets.len());
         st = fit::fit_warm(
@@ -547,7 +566,7 @@ const SPLIT_BATCH: usize = 3;
 
 /// Splits the worst-fitting bones at their midpoints, `SPLIT_BATCH` per round; each round
 /// is refitted, its pivots refined from the motion, and kept only when the error falls by
-/// `split_gain`. A batched trial costs what a single split's does (CesiumMan: three
+/// `split_gain` and `split_floor`. A batched trial costs what a single split's does (CesiumMan: three
 /// rounds of three 0.141 % in 9 s, eight single splits 0.130 % in 15 s).
 fn split_rounds(
     mut bones: Bones,
@@ -598,7 +617,7 @@ fn split_rounds(
             s3 = fit::fit_warm(&refined, x0, targets, &o.fit, scale, s3, SPLIT_ITERS);
         }
         let e3 = s3.rmse(&refined, targets);
-        if e3 < err * (1.0 - o.split_gain) {
+        if e3 < err * (1.0 - o.split_gain) && err - e3 > o.split_floor * scale {
             for &j in &done {
                 tried.insert(j, false);
                 tried[j + 1] = false;
@@ -712,7 +731,9 @@ fn carry_over(bones: &Bones, st: &fit::Fit, (nb, map, gone): &merge::Merge) -> f
 }
 
 /// A bone's support below this fraction of the mean marks it weak (see [`merge::reattach`]).
-const WEAK_CHAIN_SUPPORT: f64 = 0.05;
+/// The two-part tube at scene scale 1 ended root -> bones of support 0.2 and 3.1 (mean 48)
+/// -> the second part, which 0.05 left in place.
+const WEAK_CHAIN_SUPPORT: f64 = 0.1;
 
 /// Reattachments tried per pass, best-ranked first.
 const REATTACH_TRIES: usize = 3;
@@ -739,9 +760,16 @@ impl MergeSearch<'_> {
         // Each candidate's error from the unmerged fit's moments (see `merged_rmse`).
         let pb = fit::Problem::new(bones, &st.rest, &st.w);
         let fms = pb.frames_moments(self.targets);
-        let (e, nb, s2) = (0..bones.len())
+        let n = bones.len();
+        let weak = &weak_bones(&st.w, n);
+        // Beyond the single-bone merges: a leaf below weak bones folded into any bone.
+        let folds = (0..n)
+            .into_par_iter()
+            .flat_map_iter(|j| (0..n).filter_map(move |a| merge::fold(bones, j, a, weak)));
+        let (e, nb, s2) = (0..n)
             .into_par_iter()
             .flat_map_iter(|j| merge::merges_at(bones, j))
+            .chain(folds)
             .map(|m| {
                 let s2 = carry_over(bones, st, &m);
                 (pb.merged_rmse(&fms, &m.0, &s2.poses, &m.1), m.0, s2)
@@ -774,11 +802,7 @@ impl MergeSearch<'_> {
     fn reattach(&self, bones: &Bones, st: &fit::Fit) -> Option<(Bones, fit::Fit)> {
         let n = bones.len();
         let support = st.w.support(n);
-        let mean = support.iter().sum::<f64>() / n as f64;
-        let weak: Vec<bool> = support
-            .iter()
-            .map(|s| *s < WEAK_CHAIN_SUPPORT * mean)
-            .collect();
+        let weak = weak_bones(&st.w, n);
         // Bones hanging from a weak bone, against every strong bone outside their subtree (a
         // weak bone's own motion says nothing), and against a weak root at the chain's top.
         let pairs: Vec<(usize, usize)> = (0..n)
@@ -814,7 +838,11 @@ impl MergeSearch<'_> {
             .collect();
         cands.sort_by(|a, b| a.0.total_cmp(&b.0));
         for (_, m) in cands.into_iter().take(REATTACH_TRIES) {
-            let s2 = carry_over(bones, st, &m);
+            // Soft weights tuned to the old chain make the refit crawl (the two-part tube: 0.0036
+            // of the diagonal, 7 % less per iteration); each element on its dominant bone is a
+            // set of clean rigid problems again, as at the first fit (0.00001 after one).
+            let mut s2 = carry_over(bones, st, &m);
+            s2.w = s2.w.hardened();
             let nb = m.0;
             // The part now turns about another joint: pivots from the motion first (the rigid
             // fits they come from need no poses), then up to two refits decide; the second only
@@ -839,6 +867,16 @@ impl MergeSearch<'_> {
         }
         None
     }
+}
+
+/// Bones whose support is below `WEAK_CHAIN_SUPPORT` times the mean.
+fn weak_bones(w: &fit::Weights, n: usize) -> Vec<bool> {
+    let support = w.support(n);
+    let mean = support.iter().sum::<f64>() / n as f64;
+    support
+        .iter()
+        .map(|s| *s < WEAK_CHAIN_SUPPORT * mean)
+        .collect()
 }
 
 /// Weight of each bone's subtree.

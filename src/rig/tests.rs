@@ -717,7 +717,9 @@ fn rest_solve_recovers_the_bind_pose_under_blended_weights() {
 #[test]
 fn polish_solves_the_rest_shape_that_one_sampled_frame_cannot_give() {
     // The rig's rest shape starts as one posed frame of blended LBS; the final polish
-    // (rest shape, weights, poses) must bring the error well below the unpolished fit's.
+    // (rest shape, weights, poses) must bring the error below the unpolished fit's. How far
+    // depends on how many bones the search kept to stand in for the blend: 7 joints, 0.044 ->
+    // 0.033 %; 9 joints (two LM iterations in the search), 0.0160 -> 0.0149 %.
     let (_, _, _, _, frames) = blended_tube(40);
     let times = (0..frames.len()).map(|t| t as f32 / 24.0).collect();
     let seq = Sequence::from_frames(times, frames, vec![]).unwrap();
@@ -734,7 +736,7 @@ fn polish_solves_the_rest_shape_that_one_sampled_frame_cannot_give() {
     let (raw, polished) = (rig(0), rig(3));
     assert_eq!(polished.joints, raw.joints);
     assert!(
-        polished.rmse_pct < 0.85 * raw.rmse_pct,
+        polished.rmse_pct < 0.95 * raw.rmse_pct,
         "polished {} % against {} %",
         polished.rmse_pct,
         raw.rmse_pct
@@ -1052,6 +1054,41 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     };
     let (kept, _) = super::merge_rounds(cand, st, &pts, &frames, &fixed, diag);
     assert!(kept.len() >= 3, "{} joints without refinement", kept.len());
+}
+
+#[test]
+fn a_part_split_over_two_weak_branches_folds_into_one_bone() {
+    // 0 -> 1 -> 2 -> 3 and 1 -> 4 -> 5, with 1, 2 and 4 weak (the scaled two-part tube ended
+    // so: its second part on bones 3 and 5). Folding 3 into 5 removes 3 and 2, not 1.
+    let b = Bones {
+        parents: vec![None, Some(0), Some(1), Some(2), Some(1), Some(4)],
+        joints: (0..6).map(|i| DVec3::X * i as f64).collect(),
+    };
+    let weak = [false, true, true, false, true, false];
+    let (nb, map, mut gone) = super::merge::fold(&b, 3, 5, &weak).expect("a fold");
+    gone.sort_unstable();
+    assert_eq!(gone, vec![2, 3]);
+    assert_eq!(nb.parents, vec![None, Some(0), Some(1), Some(2)]);
+    assert_eq!((map[2], map[3]), (map[5], map[5]), "their elements go to 5");
+    assert_eq!(nb.joints[map[5]], b.joints[5]);
+    // Not a leaf, no weak bone above, or onto its own chain: no fold.
+    assert!(super::merge::fold(&b, 2, 5, &weak).is_none());
+    assert!(super::merge::fold(&b, 3, 5, &[false; 6]).is_none());
+    assert!(super::merge::fold(&b, 3, 2, &weak).is_none());
+    assert!(super::merge::fold(&b, 3, 3, &weak).is_none());
+}
+
+#[test]
+fn hardened_weights_put_each_element_wholly_on_its_dominant_bone() {
+    let w = fit::Weights {
+        k: 3,
+        bone: vec![2, 5, 1, 4, 0, 0],
+        w: vec![0.2, 0.7, 0.1, 0.6, 0.4, 0.0],
+    };
+    let h = w.hardened();
+    assert_eq!(h.bone, vec![5, 0, 0, 4, 0, 0]);
+    assert_eq!(h.w, vec![1.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
+    assert_eq!(h.support(6), vec![0.0, 0.0, 0.0, 0.0, 1.0, 1.0]);
 }
 
 #[test]
