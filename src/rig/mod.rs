@@ -762,10 +762,11 @@ impl MergeSearch<'_> {
         let fms = pb.frames_moments(self.targets);
         let n = bones.len();
         let weak = &weak_bones(&st.w, n);
-        // Beyond the single-bone merges: a leaf below weak bones folded into any bone.
-        let folds = (0..n)
+        // Beyond the single-bone merges: a leaf below weak bones folded into a bone that
+        // moves with it.
+        let folds = fold_targets(bones, st, weak)
             .into_par_iter()
-            .flat_map_iter(|j| (0..n).filter_map(move |a| merge::fold(bones, j, a, weak)));
+            .filter_map(|(j, a)| merge::fold(bones, j, a, weak));
         let (e, nb, s2) = (0..n)
             .into_par_iter()
             .flat_map_iter(|j| merge::merges_at(bones, j))
@@ -867,6 +868,50 @@ impl MergeSearch<'_> {
         }
         None
     }
+}
+
+/// Strong bones tried as fold targets per leaf (see [`merge::fold`]).
+const FOLD_TARGETS: usize = 2;
+
+/// For each leaf below a weak bone, the `FOLD_TARGETS` strong bones that carry the ends of
+/// its segment closest to where it carries them over the frames (scoring every candidate
+/// exactly would remap all weights for each).
+fn fold_targets(bones: &Bones, st: &fit::Fit, weak: &[bool]) -> Vec<(usize, usize)> {
+    let n = bones.len();
+    let children = bones.children();
+    let leaves: Vec<usize> = (0..n)
+        .filter(|&j| children[j].is_empty() && bones.parents[j].is_some_and(|p| weak[p]))
+        .collect();
+    if leaves.is_empty() {
+        return Vec::new();
+    }
+    let g: Vec<Vec<math::Rigid>> = st
+        .poses
+        .par_iter()
+        .map(|p| fit::globals(bones, p))
+        .collect();
+    leaves
+        .into_iter()
+        .flat_map(|j| {
+            let (p0, p1) = bones.segment(j);
+            let mut scored: Vec<(f64, usize)> = (0..n)
+                .filter(|&a| a != j && !weak[a])
+                .map(|a| {
+                    let d: f64 = g
+                        .iter()
+                        .map(|f| {
+                            (f[j].apply(p0) - f[a].apply(p0)).length_squared()
+                                + (f[j].apply(p1) - f[a].apply(p1)).length_squared()
+                        })
+                        .sum();
+                    (d, a)
+                })
+                .collect();
+            scored.sort_by(|x, y| x.0.total_cmp(&y.0));
+            scored.truncate(FOLD_TARGETS);
+            scored.into_iter().map(move |(_, a)| (j, a))
+        })
+        .collect()
 }
 
 /// Bones whose support is below `WEAK_CHAIN_SUPPORT` times the mean.
