@@ -61,9 +61,9 @@ pub struct RigOptions {
     pub split_rounds: usize,
     /// A split is kept when it lowers the fitting RMSE by at least this fraction.
     pub split_gain: f64,
-    /// A split must also lower it by this fraction of the diagonal: smaller gains the merge tolerance
-    /// mostly gives back, so they only add joints (RiggedFigure: a third split round added 3
-    /// joints for 0.032 -> 0.019 % of the diagonal).
+    /// A split must also lower it by this fraction of the diagonal: the merge tolerance gives
+    /// smaller gains mostly back, so they only add joints (RiggedFigure: a third split round
+    /// added 3 joints for 0.032 -> 0.019 % of the diagonal).
     pub split_floor: f64,
     /// Levenberg-Marquardt iterations per frame in the structure search (the first fit,
     /// pivots, splits, merges); the final refit and the polish use `fit.gn_iters`. Two
@@ -566,8 +566,8 @@ const SPLIT_BATCH: usize = 3;
 
 /// Splits the worst-fitting bones at their midpoints, `SPLIT_BATCH` per round; each round
 /// is refitted, its pivots refined from the motion, and kept only when the error falls by
-/// `split_gain` and `split_floor`. A batched trial costs what a single split's does (CesiumMan: three
-/// rounds of three 0.141 % in 9 s, eight single splits 0.130 % in 15 s).
+/// `split_gain` and `split_floor`. A batched trial costs what a single split's does
+/// (CesiumMan: three rounds of three 0.141 % in 9 s, eight single splits 0.130 % in 15 s).
 fn split_rounds(
     mut bones: Bones,
     mut st: fit::Fit,
@@ -810,11 +810,7 @@ impl MergeSearch<'_> {
             .filter(|&j| bones.parents[j].is_some_and(|p| weak[p]))
             .flat_map(|j| (0..n).filter(|&a| !weak[a]).map(move |a| (j, a)))
             .collect();
-        let g: Vec<Vec<math::Rigid>> = st
-            .poses
-            .par_iter()
-            .map(|p| fit::globals(bones, p))
-            .collect();
+        let g = world_transforms(bones, &st.poses);
         let subtree = subtree_support(bones, &support);
         let children = bones.children();
         let mut cands: Vec<(f64, merge::Merge)> = pairs
@@ -885,11 +881,7 @@ fn fold_targets(bones: &Bones, st: &fit::Fit, weak: &[bool]) -> Vec<(usize, usiz
     if leaves.is_empty() {
         return Vec::new();
     }
-    let g: Vec<Vec<math::Rigid>> = st
-        .poses
-        .par_iter()
-        .map(|p| fit::globals(bones, p))
-        .collect();
+    let g = world_transforms(bones, &st.poses);
     leaves
         .into_iter()
         .flat_map(|j| {
@@ -912,6 +904,11 @@ fn fold_targets(bones: &Bones, st: &fit::Fit, weak: &[bool]) -> Vec<(usize, usiz
             scored.into_iter().map(move |(_, a)| (j, a))
         })
         .collect()
+}
+
+/// World transforms of every bone in every frame.
+fn world_transforms(bones: &Bones, poses: &[Pose]) -> Vec<Vec<math::Rigid>> {
+    poses.par_iter().map(|p| fit::globals(bones, p)).collect()
 }
 
 /// Bones whose support is below `WEAK_CHAIN_SUPPORT` times the mean.
