@@ -739,9 +739,10 @@ const WEAK_CHAIN_SUPPORT: f64 = 0.1;
 const REATTACH_TRIES: usize = 3;
 
 /// A reattachment whose first refit ends within this factor of the limit gets a second
-/// (which lowers the error by 1-10 % on CesiumMan; RiggedFigure's torso move ends at
-/// 1.03-1.05x after its first).
-const REATTACH_NEAR: f64 = 1.12;
+/// (which lowers the error by 1-10 % on CesiumMan, 10-25 % on RiggedFigure). From hard
+/// weights RiggedFigure's moves end at 1.2-1.4x after the first (1.03-1.05x from the soft
+/// ones); 1.4 instead of 1.12 gave it 4 joints at five of ten prior strengths, not three.
+const REATTACH_NEAR: f64 = 1.4;
 
 impl MergeSearch<'_> {
     /// `iters` outer iterations of the warm fit.
