@@ -762,7 +762,7 @@ impl MergeSearch<'_> {
         let pb = fit::Problem::new(bones, &st.rest, &st.w);
         let fms = pb.frames_moments(self.targets);
         let n = bones.len();
-        let weak = &weak_bones(&st.w, n);
+        let weak = &weak_bones(&st.w.support(n));
         // Beyond the single-bone merges: a leaf below weak bones folded into a bone that
         // moves with it.
         let folds = fold_targets(bones, st, weak)
@@ -804,7 +804,7 @@ impl MergeSearch<'_> {
     fn reattach(&self, bones: &Bones, st: &fit::Fit) -> Option<(Bones, fit::Fit)> {
         let n = bones.len();
         let support = st.w.support(n);
-        let weak = weak_bones(&st.w, n);
+        let weak = weak_bones(&support);
         // Bones hanging from a weak bone, against every strong bone outside their subtree (a
         // weak bone's own motion says nothing), and against a weak root at the chain's top.
         let pairs: Vec<(usize, usize)> = (0..n)
@@ -913,9 +913,8 @@ fn world_transforms(bones: &Bones, poses: &[Pose]) -> Vec<Vec<math::Rigid>> {
 }
 
 /// Bones whose support is below `WEAK_CHAIN_SUPPORT` times the mean.
-fn weak_bones(w: &fit::Weights, n: usize) -> Vec<bool> {
-    let support = w.support(n);
-    let mean = support.iter().sum::<f64>() / n as f64;
+fn weak_bones(support: &[f64]) -> Vec<bool> {
+    let mean = support.iter().sum::<f64>() / support.len() as f64;
     support
         .iter()
         .map(|s| *s < WEAK_CHAIN_SUPPORT * mean)
