@@ -148,6 +148,7 @@ fn killed_run_resumes_from_its_checkpoint() {
         resumed.log.iter().any(|e| e.iteration == 20)
             && resumed.log.last().unwrap().iteration == 40
     );
+
     // Other settings are refused rather than silently mixed.
     let mut other = cfg.clone();
     other.iterations = 99;
@@ -157,6 +158,35 @@ fn killed_run_resumes_from_its_checkpoint() {
     std::fs::write(&ck, b"RIGGSCKP garbage").unwrap();
     let e = checkpoint::load(&ck).unwrap_err();
     assert!(e.to_string().contains("checkpoint.bin"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_finished_run_and_its_final_checkpoint_are_one_model() {
+    let train = views(12, 0.0);
+    let dir = std::env::temp_dir().join(format!("riggs-recon-final-{}", std::process::id()));
+    let ck = dir.join("checkpoint.bin");
+    // Fast-moving positions, so that the nearest nodes change between rebinds.
+    let cfg = TrainConfig {
+        iterations: 40,
+        lr_position: 0.05,
+        lr_node: 0.05,
+        ..tiny()
+    };
+    let opts = FitOptions {
+        checkpoint: Some(ck.clone()),
+        checkpoint_every: 10,
+        ..FitOptions::default()
+    };
+    let done = fit(cfg, &train, &opts).unwrap();
+    let reloaded = checkpoint::load(&ck).unwrap();
+    assert_eq!(reloaded.iteration, done.iteration);
+    assert_eq!(reloaded.model.binding, done.model.binding);
+    let times = [0.0, 0.5, 1.0];
+    assert_eq!(
+        reloaded.model.trajectories(&times),
+        done.model.trajectories(&times)
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
