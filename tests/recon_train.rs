@@ -148,7 +148,6 @@ fn killed_run_resumes_from_its_checkpoint() {
         resumed.log.iter().any(|e| e.iteration == 20)
             && resumed.log.last().unwrap().iteration == 40
     );
-
     // Other settings are refused rather than silently mixed.
     let mut other = cfg.clone();
     other.iterations = 99;

@@ -122,7 +122,10 @@ pub fn fit(config: TrainConfig, views: &[View], o: &FitOptions) -> Result<Traine
     // A checkpoint loads bound to the nodes where they ended (`checkpoint::load` rebinds); the
     // run in memory was bound at the last rebind interval. Rebinding here makes a finished run
     // and its reloaded checkpoint the same model, so `--resume` repeats the rig exactly
-    // (jumpingjack: 15 joints fresh, 19 from its own final checkpoint before this).
-    tr.model.rebind();
+    // (jumpingjack: 15 joints fresh, 19 from its own final checkpoint before this). A call
+    // that trained nothing holds the model as loaded or built, already bound.
+    if done_here > 0 {
+        tr.model.rebind();
+    }
     Ok(tr)
 }
