@@ -128,6 +128,58 @@ fn run_writes_asset_and_metrics() {
     std::fs::remove_dir_all(&root).unwrap();
 }
 
+/// `riggs reconstruct --seed S` into `out` (20 quick iterations): the process output.
+fn reconstruct_seeded(data: &Path, out: &Path, seed: &str, resume: bool) -> std::process::Output {
+    let (d, o) = (data.to_string_lossy(), out.to_string_lossy());
+    let mut args = vec![
+        "reconstruct",
+        &d,
+        "--out",
+        &o,
+        "--quick",
+        "--iterations",
+        "20",
+    ];
+    args.extend(["--seed", seed, "--json"]);
+    if resume {
+        args.push("--resume");
+    }
+    riggs(&args)
+}
+
+/// The canonical Gaussians (PLY bytes) and test PSNR of a seeded reconstruction.
+fn seeded_result(data: &Path, out: &Path, seed: &str) -> (Vec<u8>, f64) {
+    let o = reconstruct_seeded(data, out, seed, false);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).expect("JSON");
+    let ply = std::fs::read(out.join("gaussians.ply")).expect("the canonical Gaussians");
+    (ply, v["psnr_nodes"].as_f64().expect("psnr_nodes"))
+}
+
+#[test]
+fn a_seed_repeats_a_reconstruction_and_another_seed_changes_it() {
+    let root = tmp("seed");
+    let data = root.join("data");
+    synth(&data);
+    let (a, pa) = seeded_result(&data, &root.join("a"), "3");
+    let (b, pb) = seeded_result(&data, &root.join("b"), "3");
+    let (c, pc) = seeded_result(&data, &root.join("c"), "4");
+    assert!(a == b && pa == pb, "seed 3 twice: {pa} vs {pb}");
+    assert!(a != c && pa != pc, "seeds 3 and 4 gave the same run ({pa})");
+    let rec: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("a/recon.json")).unwrap()).unwrap();
+    assert_eq!(rec["config"]["seed"], 3);
+    // Resuming under another seed would mix two runs: refused, the checkpoint untouched.
+    let ck = || std::fs::read(root.join("a/checkpoint.bin")).expect("a checkpoint");
+    let before = ck();
+    let o = reconstruct_seeded(&data, &root.join("a"), "4", true);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("other settings"));
+    assert!(ck() == before);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
 /// Length of the first clip of a GLB, as `riggs info` reads it.
 fn clip_seconds(glb: &Path) -> f64 {
     let o = riggs(&["info", &glb.to_string_lossy(), "--json"]);

@@ -54,6 +54,10 @@ pub struct Common {
     /// background; evaluation stays on the preset's colour).
     #[arg(long)]
     pub random_background: bool,
+    /// Random seed (initial Gaussians, view order, densification). The same seed and
+    /// settings repeat a run exactly; other seeds show how much a result owes to chance.
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// The clip length (seconds per unit of normalised time) and where it came from.
@@ -142,6 +146,9 @@ pub fn config(a: &Args) -> TrainConfig {
         c.iterations = i;
     }
     c.random_background |= a.common.random_background;
+    if let Some(s) = a.common.seed {
+        c.seed = s;
+    }
     if let Some(w) = a.common.arap {
         c.arap_weight = w;
         c.arap_until = 1.0;

@@ -127,6 +127,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     ft_cfg.root |= a.root_correction;
     ft_cfg.background = bg;
     ft_cfg.mask_weight = rec.trainer.config.mask_weight;
+    // One seed for the whole run, so that --seed repeats or varies all of it.
+    ft_cfg.seed = rec.trainer.config.seed;
     let ft = finetune(&mut skinned, &rec.train, duration.seconds, &ft_cfg)
         .with_context(|| format!("{}: fine-tuning", a.common.dataset.display()))?;
     skinned.write_into(&mut rig);
