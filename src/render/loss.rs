@@ -81,31 +81,36 @@ fn window() -> [f64; 2 * RADIUS + 1] {
 /// symmetric). Rows are blurred in parallel; every output pixel is the same ordered sum
 /// whatever the thread count.
 fn blur<R: Real>(src: &[R], w: usize, h: usize, k: &[R; 2 * RADIUS + 1]) -> Vec<R> {
+    // Tap by tap over whole rows, so the inner loops run over contiguous pixels without
+    // bounds tests (they vectorise); each pixel still sums its in-range taps in tap order.
     let zero = R::c(0.0);
     let mut tmp = vec![zero; w * h];
     tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, out) in row.iter_mut().enumerate() {
-            let mut s = zero;
-            for (i, kv) in k.iter().enumerate() {
-                let xx = x as isize + i as isize - RADIUS as isize;
-                if xx >= 0 && (xx as usize) < w {
-                    s += *kv * src[y * w + xx as usize];
-                }
+        let line = &src[y * w..(y + 1) * w];
+        for (i, &kv) in k.iter().enumerate() {
+            // Output x reads line[x + i - RADIUS]: the x range that stays inside the row.
+            let (lo, hi) = (
+                RADIUS.saturating_sub(i),
+                (w + RADIUS).saturating_sub(i).min(w),
+            );
+            if lo >= hi {
+                continue;
             }
-            *out = s;
+            let from = lo + i - RADIUS;
+            for (out, x) in row[lo..hi].iter_mut().zip(&line[from..from + hi - lo]) {
+                *out += kv * *x;
+            }
         }
     });
     let mut dst = vec![zero; w * h];
     dst.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, out) in row.iter_mut().enumerate() {
-            let mut s = zero;
-            for (i, kv) in k.iter().enumerate() {
-                let yy = y as isize + i as isize - RADIUS as isize;
-                if yy >= 0 && (yy as usize) < h {
-                    s += *kv * tmp[yy as usize * w + x];
-                }
+        for (i, &kv) in k.iter().enumerate() {
+            let Some(yy) = (y + i).checked_sub(RADIUS).filter(|&yy| yy < h) else {
+                continue;
+            };
+            for (out, x) in row.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
+                *out += kv * *x;
             }
-            *out = s;
         }
     });
     dst
@@ -236,6 +241,45 @@ mod tests {
         let (s3, g3) = run(3);
         assert_eq!(s1.to_bits(), s3.to_bits());
         assert!(g1.iter().zip(&g3).all(|(x, y)| x == y));
+    }
+
+    #[test]
+    fn blur_is_the_ordered_sum_of_its_in_range_taps() {
+        // Each pixel against the zero-padded convolution written out pixel by pixel, bit for
+        // bit, on sizes narrower and wider than the window.
+        let k = window().map(|x| x as f32);
+        for (w, h) in [(3usize, 14usize), (17, 4), (11, 11), (1, 1)] {
+            let src: Vec<f32> = (0..w * h)
+                .map(|i| ((i * 37 % 23) as f32 - 11.0) / 7.0)
+                .collect();
+            let direct = |plane: &[f32], horizontal: bool| -> Vec<f32> {
+                (0..w * h)
+                    .map(|p| {
+                        let (x, y) = (p % w, p / w);
+                        let mut s = 0.0f32;
+                        for (i, kv) in k.iter().enumerate() {
+                            let (xx, yy) = if horizontal {
+                                (x as isize + i as isize - RADIUS as isize, y as isize)
+                            } else {
+                                (x as isize, y as isize + i as isize - RADIUS as isize)
+                            };
+                            if (0..w as isize).contains(&xx) && (0..h as isize).contains(&yy) {
+                                s += kv * plane[yy as usize * w + xx as usize];
+                            }
+                        }
+                        s
+                    })
+                    .collect()
+            };
+            let want = direct(&direct(&src, true), false);
+            let got = blur(&src, w, h, &k);
+            assert!(
+                want.iter()
+                    .zip(&got)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w}x{h}"
+            );
+        }
     }
 
     #[test]
