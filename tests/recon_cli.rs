@@ -139,8 +139,10 @@ fn reconstruct_seeded(data: &Path, out: &Path, seed: &str, resume: bool) -> std:
         "--quick",
         "--iterations",
         "20",
+        "--seed",
+        seed,
+        "--json",
     ];
-    args.extend(["--seed", seed, "--json"]);
     if resume {
         args.push("--resume");
     }
