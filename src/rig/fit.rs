@@ -431,7 +431,14 @@ impl<'a> Problem<'a> {
             })
             .collect();
         let k = weights.k;
-        let mut index = std::collections::HashMap::new();
+        // Pair indices in order of first appearance, looked up in a dense bone x bone table
+        // (a hash map here was half of CesiumMan's single-threaded rig time).
+        let span = weights
+            .bone
+            .iter()
+            .map(|&x| x as usize + 1)
+            .fold(n, usize::max);
+        let mut index = vec![u32::MAX; span * span];
         let mut pairs = Vec::new();
         let mut pair_of = vec![u32::MAX; weights.len() * k * k];
         for i in 0..weights.len() {
@@ -439,11 +446,12 @@ impl<'a> Problem<'a> {
                 for t in 0..k {
                     if weights.w[i * k + s] > 0.0 && weights.w[i * k + t] > 0.0 {
                         let key = (weights.bone[i * k + s], weights.bone[i * k + t]);
-                        let q = *index.entry(key).or_insert_with(|| {
+                        let slot = &mut index[key.0 as usize * span + key.1 as usize];
+                        if *slot == u32::MAX {
+                            *slot = pairs.len() as u32;
                             pairs.push(key);
-                            pairs.len() as u32 - 1
-                        });
-                        pair_of[(i * k + s) * k + t] = q;
+                        }
+                        pair_of[(i * k + s) * k + t] = *slot;
                     }
                 }
             }
@@ -1258,25 +1266,35 @@ impl FrameSums {
                 (rt, t, o)
             })
             .collect();
+        // Rows of bone pairs in parallel, each summed over the frames in order.
+        let rows: Vec<(Vec<DMat3>, Vec<DVec3>, Vec<f64>)> = (0..nb)
+            .into_par_iter()
+            .map(|a| {
+                let (mut c, mut e, mut tt) =
+                    (vec![DMat3::ZERO; nb], vec![DVec3::ZERO; nb], vec![0.0; nb]);
+                for (rt, t, _) in &frames {
+                    for bb in 0..nb {
+                        c[bb] += rt[a] * rt[bb].transpose();
+                        e[bb] += rt[a] * t[bb];
+                        tt[bb] += t[a].dot(t[bb]);
+                    }
+                }
+                (c, e, tt)
+            })
+            .collect();
         let mut out = FrameSums {
             bones: nb,
             centroid,
-            c: vec![DMat3::ZERO; nb * nb],
-            e: vec![DVec3::ZERO; nb * nb],
-            t: vec![0.0; nb * nb],
-            frames: Vec::new(),
+            c: Vec::with_capacity(nb * nb),
+            e: Vec::with_capacity(nb * nb),
+            t: Vec::with_capacity(nb * nb),
+            frames,
         };
-        for (rt, t, _) in &frames {
-            for a in 0..nb {
-                for bb in 0..nb {
-                    let x = a * nb + bb;
-                    out.c[x] += rt[a] * rt[bb].transpose();
-                    out.e[x] += rt[a] * t[bb];
-                    out.t[x] += t[a].dot(t[bb]);
-                }
-            }
+        for (c, e, tt) in rows {
+            out.c.extend(c);
+            out.e.extend(e);
+            out.t.extend(tt);
         }
-        out.frames = frames;
         out
     }
 

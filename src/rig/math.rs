@@ -406,23 +406,43 @@ pub fn solve_spd(a: &mut [f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
     })
 }
 
+/// Rows of the factor computed together, sharing the loads of each finished row above.
+const BLOCK_ROWS: usize = 4;
+
 /// Cholesky factor L (a = L L^T) in the lower triangle of row-major `a`, in place; false
-/// when a pivot is not clearly positive (singular or indefinite).
+/// when a pivot is not clearly positive (singular or indefinite). Rows go in blocks of
+/// [`BLOCK_ROWS`]: left of the block's diagonal every row of the block takes its dot with
+/// the same finished row at once; each entry is still exactly the row-by-row dot.
 fn cholesky(a: &mut [f64], n: usize) -> bool {
     let scale = (0..n)
         .fold(0.0f64, |m, i| m.max(a[i * n + i].abs()))
         .max(1e-300);
-    for i in 0..n {
-        for j in 0..=i {
-            let (ri, rj) = (i * n, j * n);
-            let s = a[ri + j] - dot(&a[ri..ri + j], &a[rj..rj + j]);
-            if i == j {
-                if s <= 1e-13 * scale {
-                    return false;
+    for i0 in (0..n).step_by(BLOCK_ROWS) {
+        let end = (i0 + BLOCK_ROWS).min(n);
+        // A short last block repeats its last row (its dots are computed and dropped).
+        let rows: [usize; BLOCK_ROWS] = std::array::from_fn(|q| (i0 + q).min(end - 1));
+        for j in 0..i0 {
+            let rj = j * n;
+            let s = {
+                let m: &[f64] = a;
+                dot_rows(rows.map(|i| &m[i * n..i * n + j]), &m[rj..rj + j])
+            };
+            for (i, sq) in (i0..end).zip(s) {
+                a[i * n + j] = (a[i * n + j] - sq) / a[rj + j];
+            }
+        }
+        for i in i0..end {
+            for j in i0..=i {
+                let (ri, rj) = (i * n, j * n);
+                let s = a[ri + j] - dot(&a[ri..ri + j], &a[rj..rj + j]);
+                if i == j {
+                    if s <= 1e-13 * scale {
+                        return false;
+                    }
+                    a[ri + i] = s.sqrt();
+                } else {
+                    a[ri + j] = s / a[rj + j];
                 }
-                a[ri + i] = s.sqrt();
-            } else {
-                a[ri + j] = s / a[rj + j];
             }
         }
     }
@@ -443,20 +463,31 @@ fn cholesky_solve(l: &[f64], x: &mut [f64], n: usize) {
 
 /// Dot product with four running sums (lets the compiler use vector registers).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in ca.zip(cb) {
-        for l in 0..4 {
-            acc[l] += x[l] * y[l];
+    dot_rows([a], b)[0]
+}
+
+/// [`dot`] of each of `R` rows with `b`, all rows as long as `b`: the same four running
+/// sums per row, interleaved, so each result is bit for bit the single dot.
+fn dot_rows<const R: usize>(rows: [&[f64]; R], b: &[f64]) -> [f64; R] {
+    let body = b.len() - b.len() % 4;
+    let mut acc = [[0.0f64; 4]; R];
+    for (c, y) in b[..body].chunks_exact(4).enumerate() {
+        for (acc, row) in acc.iter_mut().zip(&rows) {
+            let x = &row[4 * c..4 * c + 4];
+            for l in 0..4 {
+                acc[l] += x[l] * y[l];
+            }
         }
     }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+    std::array::from_fn(|q| {
+        let tail: f64 = rows[q][body..]
+            .iter()
+            .zip(&b[body..])
+            .map(|(x, y)| x * y)
+            .sum();
+        let acc = acc[q];
+        (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+    })
 }
 
 #[cfg(test)]
@@ -494,6 +525,41 @@ mod tests {
             sing[k * n + 2] = 0.0;
         }
         assert!(solve_spd(&mut sing, &rhs, n).is_none());
+    }
+
+    #[test]
+    fn blocked_cholesky_is_the_row_by_row_factor_bit_for_bit() {
+        // The unblocked factor, one dot per entry, as reference.
+        fn row_by_row(a: &mut [f64], n: usize) {
+            for i in 0..n {
+                for j in 0..=i {
+                    let s = a[i * n + j] - dot(&a[i * n..i * n + j], &a[j * n..j * n + j]);
+                    a[i * n + j] = if i == j { s.sqrt() } else { s / a[j * n + j] };
+                }
+            }
+        }
+        // Sizes below, at and between multiples of the block, up to a 40-bone skeleton's.
+        for n in [1, 2, 3, 4, 5, 7, 8, 9, 13, 30, 87, 123] {
+            let bm: Vec<f64> = (0..n * n)
+                .map(|i| ((i * 7919 % 1013) as f64 / 1013.0 - 0.5) * 1.7)
+                .collect();
+            let mut a = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    a[i * n + j] = (0..n).map(|k| bm[i * n + k] * bm[j * n + k]).sum::<f64>()
+                        + if i == j { 0.5 } else { 0.0 };
+                }
+            }
+            let mut want = a.clone();
+            row_by_row(&mut want, n);
+            assert!(cholesky(&mut a, n), "n = {n}");
+            for i in 0..n {
+                for j in 0..=i {
+                    let (x, y) = (a[i * n + j], want[i * n + j]);
+                    assert_eq!(x.to_bits(), y.to_bits(), "n = {n}, ({i}, {j}): {x} vs {y}");
+                }
+            }
+        }
     }
 
     fn rot_err(a: DQuat, b: DQuat) -> f64 {
