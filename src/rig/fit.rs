@@ -24,7 +24,7 @@
 
 use super::math::{
     chordal_mean, fit_rigid, outer, rotation_from_covariance, segment_distance, simplex_qp,
-    solve_spd, sym_eigen3, v, PointMap, Rigid,
+    solve_spd, sym_eigen3, v, PointMap, QpScratch, Rigid,
 };
 use glam::{DAffine3, DMat3, DQuat, DVec3};
 use rayon::prelude::*;
@@ -1306,10 +1306,15 @@ impl FrameSums {
         x: DVec3,
         bones: &[u32],
         targets: &[&[[f32; 3]]],
-    ) -> Vec<f64> {
+        sc: &mut WeightScratch,
+    ) {
         let c = bones.len();
         let d = x - self.centroid;
-        let (mut r, mut s) = (vec![DVec3::ZERO; c], vec![0.0; c]);
+        let WeightScratch { r, s, q, .. } = sc;
+        r.clear();
+        r.resize(c, DVec3::ZERO);
+        s.clear();
+        s.resize(c, 0.0);
         let mut yy = 0.0;
         for ((rt, t, o), tgt) in self.frames.iter().zip(targets) {
             let y = v(tgt[i]) - *o;
@@ -1319,7 +1324,8 @@ impl FrameSums {
                 s[a] += t[bj as usize].dot(y);
             }
         }
-        let mut q = vec![0.0; c * c];
+        q.clear();
+        q.resize(c * c, 0.0);
         for a in 0..c {
             let ba = bones[a] as usize;
             for bb in a..c {
@@ -1336,8 +1342,20 @@ impl FrameSums {
                 q[bb * c + a] = val;
             }
         }
-        q
     }
+}
+
+/// Per-thread buffers of [`fit_weights`] (an element's solve is small enough that
+/// allocating its vectors showed in the profile).
+#[derive(Default)]
+struct WeightScratch {
+    r: Vec<DVec3>,
+    s: Vec<f64>,
+    /// The element's normal matrix over all its candidates.
+    q: Vec<f64>,
+    qq: Vec<f64>,
+    rhs: Vec<f64>,
+    qp: QpScratch,
 }
 
 /// Element i's weight normal matrix over candidate `bones` (for tests).
@@ -1350,7 +1368,9 @@ pub(super) fn weight_normal_matrix(
     i: usize,
     bones: &[u32],
 ) -> Vec<f64> {
-    FrameSums::new(b, rest, targets, poses).normal_matrix(i, rest[i], bones, targets)
+    let mut sc = WeightScratch::default();
+    FrameSums::new(b, rest, targets, poses).normal_matrix(i, rest[i], bones, targets, &mut sc);
+    sc.q
 }
 
 /// Solves the weights of every element over its candidate bones given the poses; `prev`
@@ -1370,16 +1390,26 @@ pub fn fit_weights(
     let k = o.k.max(1);
     let lam = (o.ridge * diag).powi(2) * targets.len().max(1) as f64;
     let sums = FrameSums::new(b, rest, targets, poses);
-    let rows: Vec<(Vec<u32>, Vec<f64>)> = (0..rest.len())
-        .into_par_iter()
-        .map(|i| {
+    let mut out = Weights {
+        k,
+        bone: vec![0; rest.len() * k],
+        w: vec![0.0; rest.len() * k],
+    };
+    out.bone
+        .par_chunks_mut(k)
+        .zip(out.w.par_chunks_mut(k))
+        .enumerate()
+        .for_each_init(WeightScratch::default, |sc, (i, (bo, wo))| {
             let bones = &cand.bone[i * c..(i + 1) * c];
             let prior = &cand.rbf[i * c..(i + 1) * c];
-            let q = sums.normal_matrix(i, rest[i], bones, targets);
-            let solve = |idx: &[usize], start: &[usize]| {
+            sums.normal_matrix(i, rest[i], bones, targets, sc);
+            let solve = |sc: &mut WeightScratch, idx: &[usize], start: &[usize]| -> Vec<f64> {
                 let m = idx.len();
-                let mut qq = vec![0.0; m * m];
-                let mut rhs = vec![0.0; m];
+                let WeightScratch { q, qq, rhs, qp, .. } = sc;
+                qq.clear();
+                qq.resize(m * m, 0.0);
+                rhs.clear();
+                rhs.resize(m, 0.0);
                 for (x, &a) in idx.iter().enumerate() {
                     for (y, &bb) in idx.iter().enumerate() {
                         qq[x * m + y] = q[a * c + bb];
@@ -1387,7 +1417,7 @@ pub fn fit_weights(
                     qq[x * m + x] += lam;
                     rhs[x] = lam * prior[a];
                 }
-                simplex_qp(&qq, &rhs, m, start)
+                simplex_qp(qq, rhs, m, start, qp).to_vec()
             };
             let all: Vec<usize> = (0..c).collect();
             // The candidates the earlier solve used: the optimum is usually near them.
@@ -1402,35 +1432,20 @@ pub fn fit_weights(
                         .collect()
                 })
                 .unwrap_or_default();
-            let w = solve(&all, &start);
+            let w = solve(sc, &all, &start);
             let mut order: Vec<usize> = (0..c).filter(|&a| w[a] > 0.0).collect();
             order.sort_by(|&a, &bb| w[bb].total_cmp(&w[a]));
-            let (idx, ws) = if order.len() > k {
+            let ws = if order.len() > k {
                 order.truncate(k);
-                let ws = solve(&order, &all[..k]);
-                (order, ws)
+                solve(sc, &order, &all[..k])
             } else {
-                let ws = order.iter().map(|&a| w[a]).collect();
-                (order, ws)
+                order.iter().map(|&a| w[a]).collect()
             };
-            let mut bo = vec![0u32; k];
-            let mut wo = vec![0.0; k];
-            for (s, (&a, &wa)) in idx.iter().zip(&ws).enumerate() {
+            for (s, (&a, &wa)) in order.iter().zip(&ws).enumerate() {
                 bo[s] = bones[a];
                 wo[s] = wa;
             }
-            (bo, wo)
-        })
-        .collect();
-    let mut out = Weights {
-        k,
-        bone: Vec::with_capacity(rest.len() * k),
-        w: Vec::with_capacity(rest.len() * k),
-    };
-    for (bo, wo) in rows {
-        out.bone.extend(bo);
-        out.w.extend(wo);
-    }
+        });
     out
 }
 

@@ -234,6 +234,18 @@ pub fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
     (p - (a + d * s)).length()
 }
 
+/// Buffers of [`simplex_qp`], kept between calls: the systems are tiny, so allocation
+/// would rival the arithmetic.
+#[derive(Default)]
+pub struct QpScratch {
+    w: Vec<f64>,
+    free: Vec<usize>,
+    sys: Vec<f64>,
+    rhs: Vec<f64>,
+    z: Vec<f64>,
+    y: Vec<f64>,
+}
+
 /// Minimises `w^T Q w - 2 b^T w` subject to `w >= 0`, `sum w = 1` (`q` row-major c x c,
 /// positive definite: callers add a ridge) by a primal active-set method: from equal
 /// weights on `start` (the best single column when it is empty), solve on the free
@@ -241,9 +253,26 @@ pub fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
 /// fix it at zero, or, when the solution is feasible, free the fixed weight whose
 /// multiplier says the objective falls along it. The optimum does not depend on `start`;
 /// a start near it (last solve's support) saves iterations.
-pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
-    let mut w = vec![0.0; c];
-    let mut free: Vec<usize> = start.iter().copied().filter(|&i| i < c).collect();
+/// The solution lies in `sc.w` afterwards (also returned); `sc` only saves allocations.
+pub fn simplex_qp<'s>(
+    q: &[f64],
+    b: &[f64],
+    c: usize,
+    start: &[usize],
+    sc: &'s mut QpScratch,
+) -> &'s [f64] {
+    let QpScratch {
+        w,
+        free,
+        sys,
+        rhs,
+        z,
+        y,
+    } = sc;
+    w.clear();
+    w.resize(c, 0.0);
+    free.clear();
+    free.extend(start.iter().copied().filter(|&i| i < c));
     free.sort_unstable();
     free.dedup();
     if free.is_empty() {
@@ -254,15 +283,12 @@ pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
         };
         free.push(best);
     }
-    for &i in &free {
+    for &i in free.iter() {
         w[i] = 1.0 / free.len() as f64;
     }
     let scale = (0..c)
         .fold(0.0f64, |m, i| m.max(q[i * c + i].abs()))
         .max(1e-300);
-    // Buffers reused over the iterations (the systems are tiny; allocation would dominate).
-    let (mut sys, mut rhs) = (Vec::with_capacity(c * c), Vec::with_capacity(c));
-    let (mut z, mut y) = (Vec::with_capacity(c), Vec::with_capacity(c));
     let fill = |sys: &mut Vec<f64>, free: &[usize]| {
         sys.clear();
         for &i in free {
@@ -270,18 +296,18 @@ pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
         }
     };
     for _ in 0..4 * c {
-        fill(&mut sys, &free);
+        fill(sys, free);
         rhs.clear();
         rhs.extend(free.iter().map(|&i| b[i]));
-        if !constrained_spd(&mut sys, &rhs, free.len(), &mut z, &mut y) {
-            fill(&mut sys, &free);
-            match constrained_kkt(&sys, &rhs, free.len()) {
-                Some(s) => z = s,
+        if !constrained_spd(sys, rhs, free.len(), z, y) {
+            fill(sys, free);
+            match constrained_kkt(sys, rhs, free.len()) {
+                Some(s) => *z = s,
                 None => break,
             }
         }
         if z.iter().all(|&x| x >= 0.0) {
-            for (&i, &x) in free.iter().zip(&z) {
+            for (&i, &x) in free.iter().zip(z.iter()) {
                 w[i] = x;
             }
             // Gradient Q w - b (half of it); on the free set it equals the sum's multiplier.
@@ -299,7 +325,7 @@ pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
         }
         // Move toward z until the first free weight reaches zero; fix it there.
         let (mut alpha, mut leave) = (1.0, 0);
-        for (ii, (&i, &x)) in free.iter().zip(&z).enumerate() {
+        for (ii, (&i, &x)) in free.iter().zip(z.iter()).enumerate() {
             if x < 0.0 {
                 let t = w[i] / (w[i] - x);
                 if t < alpha {
@@ -307,13 +333,13 @@ pub fn simplex_qp(q: &[f64], b: &[f64], c: usize, start: &[usize]) -> Vec<f64> {
                 }
             }
         }
-        for (&i, &x) in free.iter().zip(&z) {
+        for (&i, &x) in free.iter().zip(z.iter()) {
             w[i] += alpha * (x - w[i]);
         }
         w[free[leave]] = 0.0;
         free.remove(leave);
         let s: f64 = free.iter().map(|&i| w[i].max(0.0)).sum();
-        for &i in &free {
+        for &i in free.iter() {
             w[i] = w[i].max(0.0) / s.max(1e-300);
         }
     }
@@ -699,9 +725,16 @@ mod tests {
                     }
                 }
             }
-            let w = simplex_qp(&q, &b, c, &[]);
+            let mut sc = QpScratch::default();
+            let w = simplex_qp(&q, &b, c, &[], &mut sc).to_vec();
             // Any start reaches the same optimum.
-            let warm = simplex_qp(&q, &b, c, &[seed as usize % c, (seed as usize + 3) % c]);
+            let warm = simplex_qp(
+                &q,
+                &b,
+                c,
+                &[seed as usize % c, (seed as usize + 3) % c],
+                &mut sc,
+            );
             assert!(f(&warm) <= best + 1e-9 * best.abs().max(1.0));
             assert!(w.iter().all(|&x| x >= 0.0), "negative weight: {w:?}");
             assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
@@ -717,9 +750,10 @@ mod tests {
     fn simplex_qp_respects_constraints() {
         // Unconstrained optimum (2, -1) -> constrained to the simplex: (1, 0).
         let q = [1.0, 0.0, 0.0, 1.0];
-        let w = simplex_qp(&q, &[2.0, -1.0], 2, &[]);
+        let mut sc = QpScratch::default();
+        let w = simplex_qp(&q, &[2.0, -1.0], 2, &[], &mut sc);
         assert!((w[0] - 1.0).abs() < 1e-12 && w[1].abs() < 1e-12);
-        let w = simplex_qp(&q, &[0.7, 0.3], 2, &[1]);
+        let w = simplex_qp(&q, &[0.7, 0.3], 2, &[1], &mut sc);
         assert!((w[0] - 0.7).abs() < 1e-12 && (w[1] - 0.3).abs() < 1e-12);
     }
 
