@@ -520,6 +520,18 @@ fn dot_rows<const R: usize>(rows: [&[f64]; R], b: &[f64]) -> [f64; R] {
 mod tests {
     use super::*;
 
+    /// `B B^T + ridge I` for a row-major n x n `b`: positive definite.
+    fn gram_plus_ridge(b: &[f64], n: usize, ridge: f64) -> Vec<f64> {
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                a[i * n + j] = (0..n).map(|k| b[i * n + k] * b[j * n + k]).sum::<f64>()
+                    + if i == j { ridge } else { 0.0 };
+            }
+        }
+        a
+    }
+
     #[test]
     fn cholesky_matches_elimination_and_refuses_indefinite_systems() {
         let n = 7;
@@ -527,13 +539,7 @@ mod tests {
         let bm: Vec<f64> = (0..n * n)
             .map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.3)
             .collect();
-        let mut a = vec![0.0; n * n];
-        for i in 0..n {
-            for j in 0..n {
-                a[i * n + j] = (0..n).map(|k| bm[i * n + k] * bm[j * n + k]).sum::<f64>()
-                    + if i == j { 0.1 } else { 0.0 };
-            }
-        }
+        let a = gram_plus_ridge(&bm, n, 0.1);
         let rhs: Vec<f64> = (0..n).map(|i| i as f64 - 2.5).collect();
         let x = solve_spd(&mut a.clone(), &rhs, n).expect("positive definite");
         let y = solve_dense(&mut a.clone(), &mut rhs.clone(), n).expect("regular");
@@ -569,13 +575,7 @@ mod tests {
             let bm: Vec<f64> = (0..n * n)
                 .map(|i| ((i * 7919 % 1013) as f64 / 1013.0 - 0.5) * 1.7)
                 .collect();
-            let mut a = vec![0.0; n * n];
-            for i in 0..n {
-                for j in 0..n {
-                    a[i * n + j] = (0..n).map(|k| bm[i * n + k] * bm[j * n + k]).sum::<f64>()
-                        + if i == j { 0.5 } else { 0.0 };
-                }
-            }
+            let mut a = gram_plus_ridge(&bm, n, 0.5);
             let mut want = a.clone();
             row_by_row(&mut want, n);
             assert!(cholesky(&mut a, n), "n = {n}");
