@@ -35,28 +35,57 @@ pub fn farthest_point_sample(pts: &[DVec3], m: usize) -> Vec<usize> {
                 .total_cmp(&(pts[b] - c).length_squared())
         })
         .unwrap_or(0);
-    let mut d: Vec<f64> = pts
-        .iter()
-        .map(|p| (*p - pts[first]).length_squared())
-        .collect();
+    let mut d: Vec<f64> = vec![f64::INFINITY; n];
     let mut out = vec![first];
+    let mut pn = pts[first];
     while out.len() < m {
-        let (next, dist) = d
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map(|(i, x)| (i, *x))
-            .unwrap_or((0, 0.0));
+        // One pass lowers the distances to the newest sample and finds the farthest point.
+        let (next, dist) = if n >= PARALLEL_FPS {
+            d.par_chunks_mut(FPS_CHUNK)
+                .zip(pts.par_chunks(FPS_CHUNK))
+                .enumerate()
+                .map(|(c, (dc, pc))| {
+                    let (i, x) = lower_and_farthest(dc, pc, pn);
+                    (c * FPS_CHUNK + i, x)
+                })
+                .reduce(|| (0, f64::NEG_INFINITY), later_max)
+        } else {
+            lower_and_farthest(&mut d, pts, pn)
+        };
         if dist <= 0.0 {
             break; // the rest are duplicates of chosen points
         }
         out.push(next);
-        let pn = pts[next];
-        d.par_iter_mut()
-            .zip(pts.par_iter())
-            .for_each(|(di, p)| *di = di.min((*p - pn).length_squared()));
+        pn = pts[next];
     }
     out
+}
+
+/// Points from which [`farthest_point_sample`] spreads each pass over the threads: below
+/// it, a fork and join per sample cost more than the pass (CesiumMan's 3273 points).
+const PARALLEL_FPS: usize = 1 << 15;
+
+/// Points per parallel chunk of a pass.
+const FPS_CHUNK: usize = 1 << 13;
+
+/// Lowers each `d` to the squared distance of its point to `pn` and returns the last index
+/// of the largest (as `Iterator::max_by` does, so ties go to the later point).
+fn lower_and_farthest(d: &mut [f64], pts: &[DVec3], pn: DVec3) -> (usize, f64) {
+    let mut best = (0, f64::NEG_INFINITY);
+    for (i, (di, p)) in d.iter_mut().zip(pts).enumerate() {
+        *di = di.min((*p - pn).length_squared());
+        best = later_max(best, (i, *di));
+    }
+    best
+}
+
+/// The larger of two (index, value) pairs, the second on a tie.
+fn later_max(a: (usize, f64), b: (usize, f64)) -> (usize, f64) {
+    if b.1.total_cmp(&a.1).is_ge() {
+        b
+    } else {
+        a
+    }
 }
 
 /// Indices of the `k` points of `pts` nearest to `q` (brute force; callers query few seeds).
@@ -135,4 +164,63 @@ pub fn contract(seq: &Sequence, template: usize, o: &ContractOptions) -> Tracks 
         })
         .collect();
     Tracks::from_nested(per, t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn farthest_point_sample_is_the_plain_scan_on_both_paths_ties_included() {
+        // The plain algorithm: a full argmax (ties to the later point) after each update.
+        fn plain(pts: &[DVec3], m: usize, first: usize) -> Vec<usize> {
+            let mut d: Vec<f64> = pts
+                .iter()
+                .map(|p| (*p - pts[first]).length_squared())
+                .collect();
+            let mut out = vec![first];
+            while out.len() < m {
+                let (next, dist) = d
+                    .iter()
+                    .enumerate()
+                    .max_by(|a, b| a.1.total_cmp(b.1))
+                    .map(|(i, x)| (i, *x))
+                    .unwrap_or((0, 0.0));
+                if dist <= 0.0 {
+                    break;
+                }
+                out.push(next);
+                for (di, p) in d.iter_mut().zip(pts) {
+                    *di = di.min((*p - pts[next]).length_squared());
+                }
+            }
+            out
+        }
+        // Integer grids (many equal distances), one below and one above the parallel size,
+        // with every point of the small one doubled.
+        let grid = |side: usize| -> Vec<DVec3> {
+            (0..side * side * side)
+                .map(|i| {
+                    let (x, y, z) = (i % side, i / side % side, i / (side * side));
+                    DVec3::new(x as f64, y as f64, z as f64)
+                })
+                .collect()
+        };
+        let small: Vec<DVec3> = grid(9).into_iter().flat_map(|p| [p, p]).collect();
+        let large = grid(34);
+        assert!(small.len() < PARALLEL_FPS && large.len() >= PARALLEL_FPS);
+        // All but one of the small set's points: more than it has distinct ones.
+        let most = small.len() - 1;
+        for (pts, m) in [(&small, 40), (&small, most), (&large, 60)] {
+            let got = farthest_point_sample(pts, m);
+            assert_eq!(
+                got,
+                plain(pts, m, got[0]),
+                "{} points, {m} samples",
+                pts.len()
+            );
+        }
+        // Duplicates end the sample once every distinct point is in.
+        assert_eq!(farthest_point_sample(&small, most).len(), small.len() / 2);
+    }
 }
