@@ -273,8 +273,11 @@ impl Mlp {
             for r in 0..n {
                 let row = &din[r * ly.din..(r + 1) * ly.din];
                 let act = &input[r * ly.din..r * ly.din + h];
+                // ReLU mask as a bit mask (g where a > 0, else +0.0): the branch-free form
+                // vectorises; the branch was most of this function's time.
                 for ((o, g), a) in next[r * h..(r + 1) * h].iter_mut().zip(row).zip(act) {
-                    *o = if *a > 0.0 { *g } else { 0.0 };
+                    let keep = (-i32::from(*a > 0.0)) as u32;
+                    *o = f32::from_bits(g.to_bits() & keep);
                 }
                 if ly.din > h {
                     for (o, g) in dx[r * c.input..(r + 1) * c.input].iter_mut().zip(&row[h..]) {
