@@ -253,7 +253,7 @@ pub struct QpScratch {
 /// fix it at zero, or, when the solution is feasible, free the fixed weight whose
 /// multiplier says the objective falls along it. The optimum does not depend on `start`;
 /// a start near it (last solve's support) saves iterations.
-/// The solution lies in `sc.w` afterwards (also returned); `sc` only saves allocations.
+/// The weights returned live in `sc`, whose buffers only save allocations between calls.
 pub fn simplex_qp<'s>(
     q: &[f64],
     b: &[f64],
