@@ -91,6 +91,11 @@ pub struct TrainConfig {
     pub random_background: bool,
     /// Hull voxels along the longest side.
     pub hull_resolution: usize,
+    /// Carve the initial hull from the views of the clip's first this many training times
+    /// (0: from every view). The canonical space then starts in one pose, with the parts
+    /// that move in it; a hull of the whole clip keeps only what most poses share.
+    #[serde(default)]
+    pub hull_times: usize,
     /// Random seed.
     pub seed: u64,
 }
@@ -126,6 +131,7 @@ impl Default for TrainConfig {
             background: [1.0; 3],
             random_background: false,
             hull_resolution: 64,
+            hull_times: 0,
             seed: 0,
         }
     }
@@ -146,6 +152,10 @@ impl TrainConfig {
             pos_freqs: 8,
             time_freqs: 6,
             hull_resolution: 48,
+            // The first 13 times instead of all (seeds 0 / 1 / 2, node PSNR means):
+            // quadruped 24.66 -> 29.39 dB, jumpingjack 29.00 -> 29.81, robotarm 21.71 ->
+            // 22.22, walker 19.70 -> 19.63, snake 22.00 -> 21.60.
+            hull_times: 13,
             // 8x the default's: the small MLP lagged behind in short runs (jumpingjack test
             // PSNR at 1500 iterations 25.8 -> 28.2 dB, quadruped 20.9 -> 23.0, walker
             // unchanged); on the default preset it helped at 2000 iterations (27.4 -> 27.9)
@@ -274,14 +284,26 @@ fn initial_colours(points: &[[f32; 3]], views: &[View], background: [f32; 3]) ->
         .collect()
 }
 
+/// The views at the first `times` distinct times (all views when 0 or when there are fewer).
+fn hull_views(views: &[View], times: usize) -> Vec<&View> {
+    let mut ts: Vec<f32> = views.iter().map(|v| v.time).collect();
+    ts.sort_by(f32::total_cmp);
+    ts.dedup();
+    match ts.get(times.wrapping_sub(1)) {
+        Some(&last) if times > 0 => views.iter().filter(|v| v.time <= last).collect(),
+        _ => views.iter().collect(),
+    }
+}
+
 impl Trainer {
     /// A fresh model: Gaussians and nodes sampled from the visual hull of the views.
     pub fn new(config: TrainConfig, views: &[View]) -> Result<Self, TrainError> {
         if views.is_empty() {
             return Err(TrainError::Input("no training views".into()));
         }
-        let cams: Vec<_> = views.iter().map(|v| v.camera.clone()).collect();
-        let masks: Vec<_> = views.iter().map(|v| v.mask()).collect();
+        let carved = hull_views(views, config.hull_times);
+        let cams: Vec<_> = carved.iter().map(|v| v.camera.clone()).collect();
+        let masks: Vec<_> = carved.iter().map(|v| v.mask()).collect();
         // An object that moves a lot (a slithering snake) leaves no region that 90 % of the
         // views agree on: relax the agreement before giving up.
         let base = HullConfig {
@@ -701,4 +723,33 @@ pub fn evaluate(
         s += photo::ssim(&out.rgb, &v.rgb, w, h)?.0 as f64;
     }
     Ok((p / views.len() as f64, s / views.len() as f64))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Camera;
+    use glam::Vec3;
+
+    fn view(time: f32) -> View {
+        View {
+            time,
+            camera: Camera::look_at(4, 4, 0.8, Vec3::new(0.0, 0.0, 3.0), Vec3::ZERO, Vec3::Y),
+            rgb: vec![[1.0; 3]; 16],
+            alpha: vec![0.0; 16],
+            skeleton: None,
+        }
+    }
+
+    #[test]
+    fn hull_views_keep_every_view_of_the_first_times() {
+        // Unsorted, two views at t = 0.1.
+        let views: Vec<View> = [0.3, 0.1, 0.0, 0.1, 0.2].map(view).into();
+        let times = |n| -> Vec<f32> { hull_views(&views, n).iter().map(|v| v.time).collect() };
+        assert_eq!(times(2), vec![0.1, 0.0, 0.1]);
+        assert_eq!(times(1), vec![0.0]);
+        // 0, or more times than there are: every view.
+        assert_eq!(times(0).len(), 5);
+        assert_eq!(times(9).len(), 5);
+    }
 }
