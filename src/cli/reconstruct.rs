@@ -58,6 +58,10 @@ pub struct Common {
     /// settings repeat a run exactly; other seeds show how much a result owes to chance.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Carve the initial hull from the views of the clip's first N times (0: every view).
+    /// Default: the preset's (13 with --quick, 0 otherwise).
+    #[arg(long)]
+    pub hull_times: Option<usize>,
 }
 
 /// The clip length (seconds per unit of normalised time) and where it came from.
@@ -148,6 +152,9 @@ pub fn config(a: &Args) -> TrainConfig {
     c.random_background |= a.common.random_background;
     if let Some(s) = a.common.seed {
         c.seed = s;
+    }
+    if let Some(n) = a.common.hull_times {
+        c.hull_times = n;
     }
     if let Some(w) = a.common.arap {
         c.arap_weight = w;
