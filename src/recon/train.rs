@@ -289,9 +289,9 @@ fn hull_views(views: &[View], times: usize) -> Vec<&View> {
     let mut ts: Vec<f32> = views.iter().map(|v| v.time).collect();
     ts.sort_by(f32::total_cmp);
     ts.dedup();
-    match ts.get(times.wrapping_sub(1)) {
-        Some(&last) if times > 0 => views.iter().filter(|v| v.time <= last).collect(),
-        _ => views.iter().collect(),
+    match times.checked_sub(1).and_then(|i| ts.get(i)) {
+        Some(&last) => views.iter().filter(|v| v.time <= last).collect(),
+        None => views.iter().collect(),
     }
 }
 
