@@ -296,7 +296,8 @@ fn hull_views(views: &[View], times: usize) -> Vec<&View> {
 }
 
 impl Trainer {
-    /// A fresh model: Gaussians and nodes sampled from the visual hull of the views.
+    /// A fresh model: Gaussians and nodes sampled from the visual hull of the views (of the
+    /// first `hull_times` times, see [`TrainConfig::hull_times`]).
     pub fn new(config: TrainConfig, views: &[View]) -> Result<Self, TrainError> {
         if views.is_empty() {
             return Err(TrainError::Input("no training views".into()));
