@@ -59,7 +59,8 @@ pub struct Common {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Carve the initial hull from the views of the clip's first N times (0: every view).
-    /// Default: the preset's (13 with --quick, 0 otherwise).
+    /// Default: the first 13 times, or every view when that hull covers its silhouettes
+    /// better (recon.json's "hull" says which).
     #[arg(long)]
     pub hull_times: Option<usize>,
 }
@@ -155,6 +156,7 @@ pub fn config(a: &Args) -> TrainConfig {
     }
     if let Some(n) = a.common.hull_times {
         c.hull_times = n;
+        c.hull_compare = false;
     }
     if let Some(w) = a.common.arap {
         c.arap_weight = w;
@@ -281,6 +283,7 @@ fn write_outputs(
         "duration_seconds": duration.seconds,
         "duration_source": duration.source,
         "config": tr.config,
+        "hull": tr.hull,
         "log": tr.log,
     });
     riggs::io::write_atomic(
@@ -307,6 +310,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 "seconds": o.seconds,
                 "iterations": o.trainer.iteration,
                 "gaussians": o.trainer.model.gaussians.len(),
+                "hull": o.trainer.hull,
             })
         );
     }

@@ -235,6 +235,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "cd_j2j_pct": metrics.cd_j2j_pct,
         "seconds": t0.elapsed().as_secs_f64(),
         "reconstruction_seconds": rec.seconds,
+        "hull": rec.trainer.hull,
         "gaussians": model.gaussians.len(),
         "duration_seconds": duration.seconds,
         "duration_source": duration.source,

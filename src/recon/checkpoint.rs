@@ -8,7 +8,7 @@ use super::model::Model;
 use super::nodes::{Binding, Nodes};
 use super::rng::Rng;
 use super::silhouette::AdaptiveWeight;
-use super::train::{Groups, LogEntry, TrainConfig, Trainer};
+use super::train::{Groups, HullChoice, LogEntry, TrainConfig, Trainer};
 use crate::io::{write_atomic, IoError};
 use crate::render::{LogScales, Params};
 use std::path::Path;
@@ -44,6 +44,9 @@ struct Header {
     mlp: MlpConfig,
     pos_freqs: usize,
     time_freqs: usize,
+    /// The initial hull (absent in checkpoints written before it was recorded).
+    #[serde(default)]
+    hull: HullChoice,
     /// (name, length) of each array in the order they follow the header.
     arrays: Vec<(String, usize)>,
 }
@@ -115,6 +118,7 @@ pub fn save(tr: &Trainer, path: &Path) -> Result<(), IoError> {
         mlp: m.mlp.config.clone(),
         pos_freqs: m.pos_freqs,
         time_freqs: m.time_freqs,
+        hull: tr.hull.clone(),
         arrays: arrays.iter().map(|(n, v)| (n.clone(), v.len())).collect(),
     };
     let json =
@@ -298,6 +302,7 @@ pub fn load(path: &Path) -> Result<Trainer, IoError> {
         grad_count,
         resampled: header.resampled,
         log: header.log,
+        hull: header.hull,
         seconds: header.seconds,
     })
 }

@@ -285,6 +285,54 @@ pub fn visual_hull(
     }
 }
 
+/// How well `hull` explains the silhouettes: the mean over the views with a non-empty mask
+/// of the fraction of mask pixels covered by the hull's voxels drawn into that view (each
+/// voxel as a square as wide as its projection). A hull of a static object covers nearly all
+/// of each silhouette; one carved from views of an object that moves too much keeps only a
+/// small common core and covers little. 0 when no mask has a pixel.
+pub fn silhouette_coverage(hull: &Hull, cameras: &[Camera], masks: &[Mask]) -> f64 {
+    let pts = hull.points();
+    let per_view: Vec<Option<f64>> = cameras
+        .par_iter()
+        .zip(masks)
+        .map(|(cam, m)| {
+            let total = m.count();
+            if total == 0 || m.width != cam.width as usize || m.height != cam.height as usize {
+                return None;
+            }
+            let pr = Projector::new(cam);
+            let (w, h) = (m.width as i64, m.height as i64);
+            let mut drawn = vec![false; m.data.len()];
+            for p in &pts {
+                let (uv, depth) = pr.project(*p);
+                if !(depth > 0.0) || !uv[0].is_finite() || !uv[1].is_finite() {
+                    continue;
+                }
+                let r = (0.5 * pr.fx * hull.voxel / depth).min(w.max(h) as f32) as i64;
+                let (u, v) = (uv[0].floor() as i64, uv[1].floor() as i64);
+                for y in (v - r).max(0)..=(v + r).min(h - 1) {
+                    for x in (u - r).max(0)..=(u + r).min(w - 1) {
+                        drawn[(y * w + x) as usize] = true;
+                    }
+                }
+            }
+            let hit = m
+                .data
+                .iter()
+                .zip(&drawn)
+                .filter(|(a, b)| **a && **b)
+                .count();
+            Some(hit as f64 / total as f64)
+        })
+        .collect();
+    let seen: Vec<f64> = per_view.into_iter().flatten().collect();
+    if seen.is_empty() {
+        0.0
+    } else {
+        seen.iter().sum::<f64>() / seen.len() as f64
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -387,6 +435,21 @@ mod tests {
             visual_hull(&[], &[], &cfg),
             Err(HullError::Empty { .. })
         ));
+    }
+
+    #[test]
+    fn a_hull_covers_its_own_silhouettes_and_not_those_of_elsewhere() {
+        let (cams, masks) = sphere_views(Vec3::ZERO, 0.6);
+        let h = visual_hull(&cams, &masks, &HullConfig::default()).unwrap();
+        let own = silhouette_coverage(&h, &cams, &masks);
+        assert!(own > 0.97, "own silhouettes covered {own}");
+        // The same cameras seeing a sphere twice as large: the hull covers about a quarter.
+        let (_, big) = sphere_views(Vec3::ZERO, 1.2);
+        let c = silhouette_coverage(&h, &cams, &big);
+        assert!((0.15..0.45).contains(&c), "larger silhouettes covered {c}");
+        // Empty masks have nothing to cover.
+        let blank = vec![Mask::from_fn(48, 48, |_, _| false); cams.len()];
+        assert_eq!(silhouette_coverage(&h, &cams, &blank), 0.0);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 use super::adam::Adam;
 use super::data::View;
-use super::hull::{visual_hull, HullConfig, HullError};
+use super::hull::{silhouette_coverage, visual_hull, Hull, HullConfig, HullError};
 use super::mlp::Mlp;
 use super::model::{mlp_config, Model, MotionGrads};
 use super::nodes::{self, Binding, Nodes};
@@ -96,6 +96,12 @@ pub struct TrainConfig {
     /// that move in it; a hull of the whole clip keeps only what most poses share.
     #[serde(default)]
     pub hull_times: usize,
+    /// Also carve the hull of every view and keep it instead when it covers more of its
+    /// silhouettes than the window's hull covers of the window's ([`HullChoice`]): an object
+    /// that moves a lot within the window (a slithering snake) leaves the window no common
+    /// core, and the whole clip's hull is then the better start.
+    #[serde(default)]
+    pub hull_compare: bool,
     /// Random seed.
     pub seed: u64,
 }
@@ -131,7 +137,12 @@ impl Default for TrainConfig {
             background: [1.0; 3],
             random_background: false,
             hull_resolution: 64,
-            hull_times: 0,
+            // The first 13 times, unless the hull of every view covers its silhouettes
+            // better (default preset, against every view: quadruped 26.67 -> 28.76 dB,
+            // jumpingjack 19 -> 17 joints at CD-J2J 4.45 -> 3.72 %, CesiumMan CD-J2J 7.90
+            // -> 5.76 %; the snake keeps every view, where 13 times cost it 1.1 dB).
+            hull_times: 13,
+            hull_compare: true,
             seed: 0,
         }
     }
@@ -154,8 +165,8 @@ impl TrainConfig {
             hull_resolution: 48,
             // The first 13 times instead of all (seeds 0 / 1 / 2, node PSNR means):
             // quadruped 24.66 -> 29.39 dB, jumpingjack 29.00 -> 29.81, robotarm 21.71 ->
-            // 22.22, walker 19.70 -> 19.63, snake 22.00 -> 21.60.
-            hull_times: 13,
+            // 22.22, walker 19.70 -> 19.63, snake 22.00 -> 21.60 (the comparison keeps
+            // every view for the snake).
             // 8x the default's: the small MLP lagged behind in short runs (jumpingjack test
             // PSNR at 1500 iterations 25.8 -> 28.2 dB, quadruped 20.9 -> 23.0, walker
             // unchanged); on the default preset it helped at 2000 iterations (27.4 -> 27.9)
@@ -231,6 +242,8 @@ pub struct Trainer {
     pub log: Vec<LogEntry>,
     /// Seconds trained before this process (for resumed runs).
     pub seconds: f64,
+    /// The initial hull it started from.
+    pub hull: HullChoice,
 }
 
 /// Per-iteration figures.
@@ -295,6 +308,75 @@ fn hull_views(views: &[View], times: usize) -> Vec<&View> {
     }
 }
 
+/// Which initial hull a run started from, and how much of the silhouettes each candidate
+/// covered ([`silhouette_coverage`] over the views it was carved from).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HullChoice {
+    /// The clip's first this many training times (0: every view).
+    pub times: usize,
+    /// Coverage of the window's hull (None when not carved, or no region was left).
+    pub window_coverage: Option<f64>,
+    /// Coverage of the hull of every view (None when not carved, or no region was left).
+    pub every_view_coverage: Option<f64>,
+}
+
+/// The hull of `views`, relaxing the agreement when 90 % of them share no region (an object
+/// that moves a lot), and how much of their silhouettes it covers.
+fn carve_hull(views: &[&View], resolution: usize) -> Result<(Hull, f64), HullError> {
+    let cams: Vec<_> = views.iter().map(|v| v.camera.clone()).collect();
+    let masks: Vec<_> = views.iter().map(|v| v.mask()).collect();
+    let base = HullConfig {
+        resolution,
+        ..HullConfig::default()
+    };
+    let mut hull = visual_hull(&cams, &masks, &base);
+    for min_fraction in [0.7, 0.5, 0.3] {
+        if !matches!(hull, Err(HullError::Empty { .. })) {
+            break;
+        }
+        hull = visual_hull(
+            &cams,
+            &masks,
+            &HullConfig {
+                min_fraction,
+                ..base.clone()
+            },
+        );
+    }
+    let hull = hull?;
+    let coverage = silhouette_coverage(&hull, &cams, &masks);
+    Ok((hull, coverage))
+}
+
+/// The initial hull: of the first `hull_times` times, or of every view when asked to compare
+/// and that covers its silhouettes better (see [`TrainConfig::hull_compare`]).
+fn initial_hull(views: &[View], config: &TrainConfig) -> Result<(Hull, HullChoice), HullError> {
+    let window = hull_views(views, config.hull_times);
+    let every = window.len() == views.len();
+    let first = carve_hull(&window, config.hull_resolution);
+    if every || !config.hull_compare {
+        let (hull, c) = first?;
+        let choice = HullChoice {
+            times: if every { 0 } else { config.hull_times },
+            window_coverage: (!every).then_some(c),
+            every_view_coverage: every.then_some(c),
+        };
+        return Ok((hull, choice));
+    }
+    let all: Vec<&View> = views.iter().collect();
+    let second = carve_hull(&all, config.hull_resolution);
+    let cov = |r: &Result<(Hull, f64), HullError>| r.as_ref().ok().map(|x| x.1);
+    let (wc, ec) = (cov(&first), cov(&second));
+    let take_every = ec.is_some_and(|e| wc.is_none_or(|w| e > w));
+    let choice = HullChoice {
+        times: if take_every { 0 } else { config.hull_times },
+        window_coverage: wc,
+        every_view_coverage: ec,
+    };
+    let (hull, _) = if take_every { second? } else { first? };
+    Ok((hull, choice))
+}
+
 impl Trainer {
     /// A fresh model: Gaussians and nodes sampled from the visual hull of the views (of the
     /// first `hull_times` times, see [`TrainConfig::hull_times`]).
@@ -302,30 +384,7 @@ impl Trainer {
         if views.is_empty() {
             return Err(TrainError::Input("no training views".into()));
         }
-        let carved = hull_views(views, config.hull_times);
-        let cams: Vec<_> = carved.iter().map(|v| v.camera.clone()).collect();
-        let masks: Vec<_> = carved.iter().map(|v| v.mask()).collect();
-        // An object that moves a lot (a slithering snake) leaves no region that 90 % of the
-        // views agree on: relax the agreement before giving up.
-        let base = HullConfig {
-            resolution: config.hull_resolution,
-            ..HullConfig::default()
-        };
-        let mut hull = visual_hull(&cams, &masks, &base);
-        for min_fraction in [0.7, 0.5, 0.3] {
-            if !matches!(hull, Err(HullError::Empty { .. })) {
-                break;
-            }
-            hull = visual_hull(
-                &cams,
-                &masks,
-                &HullConfig {
-                    min_fraction,
-                    ..base.clone()
-                },
-            );
-        }
-        let hull = hull?;
+        let (hull, hull_choice) = initial_hull(views, &config)?;
         let mut rng = Rng::new(config.seed);
         let pts = hull.points();
         let extent = crate::scene::bbox_diagonal(&pts).max(1e-6);
@@ -413,6 +472,7 @@ impl Trainer {
             resampled: false,
             log: Vec::new(),
             seconds: 0.0,
+            hull: hull_choice,
         })
     }
 
@@ -740,6 +800,67 @@ mod tests {
             alpha: vec![0.0; 16],
             skeleton: None,
         }
+    }
+
+    /// View `k` of 24 around a ring, at time `k / 23`, of a sphere of radius 0.4 at `centre`.
+    fn sphere_view(k: usize, centre: Vec3) -> View {
+        let az = k as f32 / 24.0 * std::f32::consts::TAU;
+        let eye = 4.0 * Vec3::new(az.cos(), 0.3, az.sin());
+        let camera = Camera::look_at(32, 32, 0.8, eye, Vec3::ZERO, Vec3::Y);
+        let alpha = (0..32 * 32)
+            .map(|i| {
+                let (u, v) = ((i % 32) as f32 + 0.5, (i / 32) as f32 + 0.5);
+                let d = Vec3::new(
+                    (u - camera.cx) / camera.fx,
+                    -(v - camera.cy) / camera.fy,
+                    -1.0,
+                );
+                let dir = camera.cam_to_world.transform_vector3(d).normalize();
+                let o = camera.position();
+                let t = (centre - o).dot(dir);
+                f32::from((o + t * dir - centre).length() < 0.4)
+            })
+            .collect();
+        View {
+            time: k as f32 / 23.0,
+            camera,
+            rgb: vec![[0.5; 3]; 32 * 32],
+            alpha,
+            skeleton: None,
+        }
+    }
+
+    #[test]
+    fn the_hull_of_every_view_replaces_a_window_that_moves_too_much() {
+        let jump = |k: usize| Vec3::new(if k % 2 == 0 { 0.8 } else { -0.8 }, 0.0, 0.0);
+        let config = TrainConfig {
+            hull_times: 6,
+            hull_compare: true,
+            hull_resolution: 24,
+            ..TrainConfig::quick()
+        };
+        // The sphere jumps about in the first 6 times, then stays: the whole clip's hull wins.
+        let views: Vec<View> = (0..24)
+            .map(|k| sphere_view(k, if k < 6 { jump(k) } else { Vec3::ZERO }))
+            .collect();
+        let (_, c) = initial_hull(&views, &config).unwrap();
+        let (w, e) = (c.window_coverage.unwrap(), c.every_view_coverage.unwrap());
+        assert_eq!(c.times, 0, "window {w}, every view {e}");
+        // It stays for the first 6 times, then jumps about: the window wins.
+        let views: Vec<View> = (0..24)
+            .map(|k| sphere_view(k, if k < 6 { Vec3::ZERO } else { jump(k) }))
+            .collect();
+        let (_, c) = initial_hull(&views, &config).unwrap();
+        let (w, e) = (c.window_coverage.unwrap(), c.every_view_coverage.unwrap());
+        assert_eq!(c.times, 6, "window {w}, every view {e}");
+        assert!(w > 0.9 && w > e, "window {w}, every view {e}");
+        // Without the comparison the window is kept whatever it covers.
+        let fixed = TrainConfig {
+            hull_compare: false,
+            ..config
+        };
+        let (_, c) = initial_hull(&views, &fixed).unwrap();
+        assert_eq!((c.times, c.every_view_coverage), (6, None));
     }
 
     #[test]
