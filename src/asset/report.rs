@@ -254,9 +254,9 @@ pub struct SkinnedDump {
     pub times: Vec<f32>,
     /// Scale for relative tolerances.
     pub diagonal: f64,
-    /// mesh[t] = x, y, z of every vertex.
+    /// `mesh[t]` = x, y, z of every vertex.
     pub mesh: Vec<Vec<f32>>,
-    /// splats[t] = x, y, z of every splat centre.
+    /// `splats[t]` = x, y, z of every splat centre.
     pub splats: Vec<Vec<f32>>,
 }
 

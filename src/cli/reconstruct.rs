@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 /// Arguments of `riggs reconstruct`.
 #[derive(clap::Args, Clone)]
 #[command(
-    after_help = "Trains dynamic Gaussians driven by control nodes (RigGS stage 1) on a D-NeRF dataset.\nWrites DIR/checkpoint.bin (every --checkpoint-every iterations; --resume continues from it),\nDIR/recon.json (test PSNR/SSIM, training curve), DIR/gaussians.ply (canonical) and\nDIR/test_*.png (renders of test views beside the truth), DIR/training.png (loss and PSNR\nagainst iterations and seconds).\n\nExamples:\n  riggs reconstruct out/snake --out out/snake-recon --quick\n  riggs reconstruct ../shared/data/video/cesiumman --out out/cesium-recon --resume"
+    after_help = "Trains dynamic Gaussians driven by control nodes (RigGS stage 1) on a D-NeRF dataset.\nWrites DIR/checkpoint.bin (every --checkpoint-every iterations; --resume continues from it),\nDIR/recon.json (test PSNR/SSIM, training curve, the initial hull chosen),\nDIR/gaussians.ply (canonical), DIR/test_*.png (renders of test views beside the truth) and\nDIR/training.png (loss and PSNR against iterations and seconds).\n\nExamples:\n  riggs reconstruct out/snake --out out/snake-recon --quick\n  riggs reconstruct ../shared/data/video/cesiumman --out out/cesium-recon --resume"
 )]
 pub struct Args {
     /// What to reconstruct and how (shared with `riggs run`).

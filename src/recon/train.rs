@@ -138,9 +138,11 @@ impl Default for TrainConfig {
             random_background: false,
             hull_resolution: 64,
             // The first 13 times, unless the hull of every view covers its silhouettes
-            // better (default preset, against every view: quadruped 26.67 -> 28.76 dB,
+            // better. Against every view, default preset: quadruped 26.67 -> 28.76 dB,
             // jumpingjack 19 -> 17 joints at CD-J2J 4.45 -> 3.72 %, CesiumMan CD-J2J 7.90
-            // -> 5.76 %; the snake keeps every view, where 13 times cost it 1.1 dB).
+            // -> 5.76 %; quick preset, node PSNR means over seeds 0 / 1 / 2: quadruped
+            // 24.66 -> 29.39 dB, jumpingjack 29.00 -> 29.81, robotarm 21.71 -> 22.22,
+            // walker 19.70 -> 19.63. The snake keeps every view (13 times: -1.1 dB).
             hull_times: 13,
             hull_compare: true,
             seed: 0,
@@ -163,10 +165,6 @@ impl TrainConfig {
             pos_freqs: 8,
             time_freqs: 6,
             hull_resolution: 48,
-            // The first 13 times instead of all (seeds 0 / 1 / 2, node PSNR means):
-            // quadruped 24.66 -> 29.39 dB, jumpingjack 29.00 -> 29.81, robotarm 21.71 ->
-            // 22.22, walker 19.70 -> 19.63, snake 22.00 -> 21.60 (the comparison keeps
-            // every view for the snake).
             // 8x the default's: the small MLP lagged behind in short runs (jumpingjack test
             // PSNR at 1500 iterations 25.8 -> 28.2 dB, quadruped 20.9 -> 23.0, walker
             // unchanged); on the default preset it helped at 2000 iterations (27.4 -> 27.9)
@@ -379,7 +377,7 @@ fn initial_hull(views: &[View], config: &TrainConfig) -> Result<(Hull, HullChoic
 
 impl Trainer {
     /// A fresh model: Gaussians and nodes sampled from the visual hull of the views (of the
-    /// first `hull_times` times, see [`TrainConfig::hull_times`]).
+    /// first `hull_times` times or of every view, see [`TrainConfig::hull_compare`]).
     pub fn new(config: TrainConfig, views: &[View]) -> Result<Self, TrainError> {
         if views.is_empty() {
             return Err(TrainError::Input("no training views".into()));

@@ -1197,8 +1197,8 @@ pub fn fit_poses(
 /// suspected of sitting at another point of a gauge freedom than its predecessor.
 const SPIN_JUMP: f64 = 1.5;
 
-/// Re-fits, in frame order, each frame whose keys jump by more than [`SPIN_JUMP`] from its
-/// predecessor: Levenberg-Marquardt only (the block sweeps are data-determined and would
+/// Re-fits, in frame order, each frame whose keys jump by more than `SPIN_JUMP` (1.5 rad)
+/// from its predecessor: Levenberg-Marquardt only (the block sweeps are data-determined and would
 /// land on the same point), started from the predecessor's pose, kept when its error is
 /// within `tol` (relative) of the frame's own fit. Among the near-equal solutions the data
 /// allows (a weak bone's turn and its children's counter-turn) this picks the one

@@ -1,6 +1,6 @@
 use super::SceneError;
 
-/// N elements tracked over T frames: positions[t][i], with frame times in seconds.
+/// N elements tracked over T frames: `positions[t][i]`, with frame times in seconds.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sequence {
     /// Frame times in seconds, strictly increasing.
