@@ -333,6 +333,23 @@ pub fn silhouette_coverage(hull: &Hull, cameras: &[Camera], masks: &[Mask]) -> f
     }
 }
 
+/// The exact silhouette of a sphere seen by `camera` (ray-sphere tests at pixel centres).
+#[cfg(test)]
+pub(crate) fn sphere_mask(camera: &Camera, centre: glam::Vec3, r: f32) -> Mask {
+    Mask::from_fn(camera.width as usize, camera.height as usize, |x, y| {
+        let (u, v) = (x as f32 + 0.5, y as f32 + 0.5);
+        let d = glam::Vec3::new(
+            (u - camera.cx) / camera.fx,
+            -(v - camera.cy) / camera.fy,
+            -1.0,
+        );
+        let dir = camera.cam_to_world.transform_vector3(d).normalize();
+        let o = camera.position();
+        let t = (centre - o).dot(dir);
+        (o + t * dir - centre).length() < r
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -351,20 +368,7 @@ mod tests {
                 cams.push(Camera::look_at(48, 48, 0.8, eye, centre, up));
             }
         }
-        let masks = cams
-            .iter()
-            .map(|c| {
-                Mask::from_fn(48, 48, |x, y| {
-                    let (u, v) = (x as f32 + 0.5, y as f32 + 0.5);
-                    let dir_cam =
-                        Vec3::new((u - c.cx) / c.fx, -(v - c.cy) / c.fy, -1.0).normalize();
-                    let dir = c.cam_to_world.transform_vector3(dir_cam);
-                    let o = c.position();
-                    let t = (centre - o).dot(dir);
-                    (o + t * dir - centre).length() < r
-                })
-            })
-            .collect();
+        let masks = cams.iter().map(|c| sphere_mask(c, centre, r)).collect();
         (cams, masks)
     }
 

@@ -805,19 +805,10 @@ mod tests {
         let az = k as f32 / 24.0 * std::f32::consts::TAU;
         let eye = 4.0 * Vec3::new(az.cos(), 0.3, az.sin());
         let camera = Camera::look_at(32, 32, 0.8, eye, Vec3::ZERO, Vec3::Y);
-        let alpha = (0..32 * 32)
-            .map(|i| {
-                let (u, v) = ((i % 32) as f32 + 0.5, (i / 32) as f32 + 0.5);
-                let d = Vec3::new(
-                    (u - camera.cx) / camera.fx,
-                    -(v - camera.cy) / camera.fy,
-                    -1.0,
-                );
-                let dir = camera.cam_to_world.transform_vector3(d).normalize();
-                let o = camera.position();
-                let t = (centre - o).dot(dir);
-                f32::from((o + t * dir - centre).length() < 0.4)
-            })
+        let alpha = crate::recon::hull::sphere_mask(&camera, centre, 0.4)
+            .data
+            .iter()
+            .map(|&inside| f32::from(inside))
             .collect();
         View {
             time: k as f32 / 23.0,
