@@ -134,6 +134,8 @@ fn killed_run_resumes_from_its_checkpoint() {
     assert_eq!(again.model.nodes, saved.model.nodes);
     assert_eq!(again.model.mlp, saved.model.mlp);
     assert_eq!(again.adam, saved.adam);
+    assert_eq!(again.hull, saved.hull);
+    assert!(saved.hull.window_coverage.is_some() || saved.hull.every_view_coverage.is_some());
     let resumed = fit(
         cfg.clone(),
         &train,

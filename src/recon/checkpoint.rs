@@ -46,7 +46,7 @@ struct Header {
     time_freqs: usize,
     /// The initial hull (absent in checkpoints written before it was recorded).
     #[serde(default)]
-    hull: HullChoice,
+    hull: Option<HullChoice>,
     /// (name, length) of each array in the order they follow the header.
     arrays: Vec<(String, usize)>,
 }
@@ -118,7 +118,7 @@ pub fn save(tr: &Trainer, path: &Path) -> Result<(), IoError> {
         mlp: m.mlp.config.clone(),
         pos_freqs: m.pos_freqs,
         time_freqs: m.time_freqs,
-        hull: tr.hull.clone(),
+        hull: Some(tr.hull.clone()),
         arrays: arrays.iter().map(|(n, v)| (n.clone(), v.len())).collect(),
     };
     let json =
@@ -284,6 +284,12 @@ pub fn load(path: &Path) -> Result<Trainer, IoError> {
         neighbours: Vec::new(),
     };
     model.rebind();
+    // An older checkpoint only knows the window its settings asked for.
+    let hull = header.hull.unwrap_or(HullChoice {
+        times: header.config.hull_times,
+        window_coverage: None,
+        every_view_coverage: None,
+    });
     Ok(Trainer {
         config: header.config,
         model,
@@ -302,7 +308,7 @@ pub fn load(path: &Path) -> Result<Trainer, IoError> {
         grad_count,
         resampled: header.resampled,
         log: header.log,
-        hull: header.hull,
+        hull,
         seconds: header.seconds,
     })
 }
