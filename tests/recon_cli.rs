@@ -79,7 +79,7 @@ fn run_writes_asset_and_metrics() {
     assert!(v["psnr_skinned_before_finetune"].as_f64().is_some(), "{v}");
     assert!(v["joints"].as_u64().unwrap() >= 1);
     assert!(
-        v["cd_j2j_pct"].as_f64().is_some(),
+        v["cd_j2j_pct"].as_f64().is_some() && v["cd_j2j_heads_pct"].as_f64().is_some(),
         "synthetic data has ground truth: {v}"
     );
     // The clip runs in seconds: the ground truth's span, not the normalised [0, 1].
@@ -249,6 +249,7 @@ fn run_duration_sets_the_clip_length() {
     assert_eq!(v["psnr_skinned"], v["psnr_skinned_before_finetune"]);
     assert!((clip_seconds(&out.join("asset.glb")) - 2.5).abs() < 1e-3);
     assert!(v["cd_j2j_pct"].as_f64().is_some_and(|d| d > 0.0), "{v}");
+    assert!(v["cd_j2j_heads_pct"].as_f64().is_some(), "{v}");
     assert!(v["rig"]["cd_b2b_pct"].as_f64().is_some(), "{v}");
     assert_eq!(v["rig"]["gt_moving_joints"], 1, "the root moves: {v}");
     for bad in ["--duration=0", "--duration=-1", "--duration=nan"] {

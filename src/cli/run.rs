@@ -10,7 +10,7 @@ use riggs::rig::{compare_ground_truth, plot, rig_motion, RigOptions};
 /// Arguments of `riggs run`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> fine-tune the rigged Gaussians by rendering (stage 2) -> export. Writes OUT/recon (checkpoint, renders, recon.json, training.png),\nOUT/skinned_*.png (rig-driven test renders beside the truth),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda, OUT/asset.png (the exported asset at two\nframes) and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth), seconds;\npsnr_skinned_before_finetune and finetune say what stage 2 changed).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
+    after_help = "The whole product: reconstruct (RigGS stage 1) -> rig (skeleton, weights, poses fitted to\nthe reconstruction's motion) -> fine-tune the rigged Gaussians by rendering (stage 2) -> export. Writes OUT/recon (checkpoint, renders, recon.json, training.png),\nOUT/skinned_*.png (rig-driven test renders beside the truth),\nOUT/rig (rig + pictures), OUT/asset.glb, OUT/asset.usda, OUT/asset.png (the exported asset at two\nframes) and OUT/metrics.json (psnr_nodes,\nssim_nodes, psnr_skinned, ssim_skinned, joints, cd_j2j_pct (null without ground truth; cd_j2j_heads_pct leaves the leaf bones'\ntips out), seconds;\npsnr_skinned_before_finetune and finetune say what stage 2 changed).\n\nExamples:\n  riggs synth --creature snake --out out/snake && riggs run out/snake --out out/snake-run --quick\n  riggs run ../shared/data/video/cesiumman --out out/cesium --json"
 )]
 pub struct Args {
     /// What to reconstruct and how (as `riggs reconstruct`; its files go to OUT/recon).
@@ -163,7 +163,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             &rig.skeleton.rest,
             &rig.skeleton.parents,
         ) {
-            Some([j2j, j2b, b2b]) => {
+            Some([j2j, j2b, b2b, heads]) => {
                 let d = if metrics.diagonal > 0.0 {
                     metrics.diagonal
                 } else {
@@ -172,6 +172,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 metrics.cd_j2j_pct = Some(100.0 * j2j / d);
                 metrics.cd_j2b_pct = Some(100.0 * j2b / d);
                 metrics.cd_b2b_pct = Some(100.0 * b2b / d);
+                metrics.cd_j2j_heads_pct = Some(100.0 * heads / d);
                 metrics.gt_moving_joints = Some(jg.moving_joints("train", 1e-4 * d as f32));
                 gt_note = None;
             }
@@ -233,6 +234,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "ssim_skinned": finite(ss),
         "joints": rig.skeleton.len(),
         "cd_j2j_pct": metrics.cd_j2j_pct,
+        "cd_j2j_heads_pct": metrics.cd_j2j_heads_pct,
         "seconds": t0.elapsed().as_secs_f64(),
         "reconstruction_seconds": rec.seconds,
         "hull": rec.trainer.hull,

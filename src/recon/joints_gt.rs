@@ -191,15 +191,16 @@ impl JointsGt {
             .count()
     }
 
-    /// CD-J2J, CD-J2B and CD-B2B (in scene units) of a rig skeleton against the heads of
-    /// `split` nearest `time`; None when the split is absent.
+    /// CD-J2J, CD-J2B, CD-B2B and the heads-only CD-J2J ([`metrics::cd_j2j_heads`]), in scene
+    /// units, of a rig skeleton against the heads of `split` nearest `time`; None when the
+    /// split is absent.
     pub fn compare(
         &self,
         split: &str,
         time: f32,
         joints: &[[f32; 3]],
         parents: &[Option<usize>],
-    ) -> Option<[f64; 3]> {
+    ) -> Option<[f64; 4]> {
         let heads = self.heads_near(split, time)?;
         let v = |p: &[f32; 3]| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
         let g = Shape::new(heads.iter().map(v).collect(), &self.parents);
@@ -208,6 +209,7 @@ impl JointsGt {
             metrics::cd_j2j(&r, &g),
             metrics::cd_j2b(&r, &g),
             metrics::cd_b2b(&r, &g),
+            metrics::cd_j2j_heads(&r, &g),
         ])
     }
 }
@@ -253,7 +255,10 @@ mod tests {
                 &[None, Some(0), Some(1)],
             )
             .unwrap();
-        assert!(same.iter().all(|d| d.abs() < 1e-9), "{same:?}");
+        assert!(same[..3].iter().all(|d| d.abs() < 1e-9), "{same:?}");
+        // Heads only: the rig's tip (0, 2, 0) is left out, so the truth's joint there is 1
+        // from the nearest head: (0 + 1 / 3) / 2.
+        assert!((same[3] - 1.0 / 6.0).abs() < 1e-9, "{same:?}");
         let moved = g
             .compare(
                 "train",

@@ -10,6 +10,9 @@ pub struct Shape {
     pub joints: Vec<DVec3>,
     /// Bones as segments (a single point when the skeleton has one joint).
     pub bones: Vec<(DVec3, DVec3)>,
+    /// Bone heads: the joints some bone turns about (roots and every joint with a child),
+    /// without the tips of the leaf bones.
+    pub heads: Vec<DVec3>,
 }
 
 impl Shape {
@@ -23,7 +26,21 @@ impl Shape {
         if bones.is_empty() {
             bones = joints.iter().map(|j| (*j, *j)).collect();
         }
-        Shape { joints, bones }
+        let mut head = vec![false; joints.len()];
+        for (j, p) in parents.iter().enumerate() {
+            head[p.unwrap_or(j)] = true;
+        }
+        let heads = joints
+            .iter()
+            .zip(&head)
+            .filter(|(_, h)| **h)
+            .map(|(x, _)| *x)
+            .collect();
+        Shape {
+            joints,
+            bones,
+            heads,
+        }
     }
     /// Points spread along the bones (20 per bone, ends included).
     fn bone_samples(&self) -> Vec<DVec3> {
@@ -68,6 +85,13 @@ pub fn cd_j2j(a: &Shape, b: &Shape) -> f64 {
     0.5 * (to_points(&a.joints, &b.joints) + to_points(&b.joints, &a.joints))
 }
 
+/// Symmetric joint-to-joint chamfer distance between the bone heads of `a` (a RigGS rig,
+/// whose leaf bones end in tip joints) and every joint of `b` (a ground truth whose joints
+/// are all heads, as in glTF skins): [`cd_j2j`] without the tips that `b` has no joint for.
+pub fn cd_j2j_heads(a: &Shape, b: &Shape) -> f64 {
+    0.5 * (to_points(&a.heads, &b.joints) + to_points(&b.joints, &a.heads))
+}
+
 /// Symmetric joint-to-bone chamfer distance.
 pub fn cd_j2b(a: &Shape, b: &Shape) -> f64 {
     0.5 * (to_bones(&a.joints, &b.bones) + to_bones(&b.joints, &a.bones))
@@ -96,5 +120,20 @@ mod tests {
         let b = Shape::new(j.iter().map(|x| *x + DVec3::Z * 0.5).collect(), &p);
         assert!((cd_j2j(&a, &b) - 0.5).abs() < 1e-12);
         assert!((cd_b2b(&a, &b) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn heads_leave_out_the_tips_of_leaf_bones() {
+        // A root with two children, one of which has a child: the tips are joints 2 and 3.
+        let j = vec![DVec3::ZERO, DVec3::X, DVec3::new(2.0, 0.0, 0.0), DVec3::Y];
+        let a = Shape::new(j.clone(), &[None, Some(0), Some(1), Some(0)]);
+        assert_eq!(a.heads, vec![DVec3::ZERO, DVec3::X]);
+        // Against the heads alone the tips cost nothing; every joint counts them.
+        let g = Shape::new(j[..2].to_vec(), &[None, Some(0)]);
+        assert!(cd_j2j_heads(&a, &g) < 1e-12);
+        assert!((cd_j2j(&a, &g) - 0.25).abs() < 1e-12);
+        // A single joint is its own head.
+        let one = Shape::new(vec![DVec3::Z], &[None]);
+        assert_eq!(one.heads, vec![DVec3::Z]);
     }
 }

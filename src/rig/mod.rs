@@ -116,6 +116,10 @@ pub struct Metrics {
     pub rmse_heldout_pct: Option<f64>,
     /// RigNet CD-J2J against ground truth.
     pub cd_j2j_pct: Option<f64>,
+    /// CD-J2J of the bone heads only ([`metrics::cd_j2j_heads`]: the leaf bones' tips, which
+    /// ground truths with joints at heads lack, left out).
+    #[serde(default)]
+    pub cd_j2j_heads_pct: Option<f64>,
     /// RigNet CD-J2B against ground truth.
     pub cd_j2b_pct: Option<f64>,
     /// RigNet CD-B2B against ground truth.
@@ -1087,6 +1091,7 @@ pub fn compare_ground_truth(
     );
     let d = if m.diagonal > 0.0 { m.diagonal } else { 1.0 };
     m.cd_j2j_pct = Some(100.0 * metrics::cd_j2j(&rs, &gs) / d);
+    m.cd_j2j_heads_pct = Some(100.0 * metrics::cd_j2j_heads(&rs, &gs) / d);
     m.cd_j2b_pct = Some(100.0 * metrics::cd_j2b(&rs, &gs) / d);
     m.cd_b2b_pct = Some(100.0 * metrics::cd_b2b(&rs, &gs) / d);
     if let Some(n) = nodes {
