@@ -10,7 +10,9 @@ use super::IoError;
 use crate::scene::{GroundTruth, Sequence, Skeleton, SparseWeights};
 use base64::Engine;
 use glam::{DMat4, DQuat, DVec3};
+use gltf::accessor::{DataType, Dimensions};
 use gltf::animation::{util::ReadOutputs, Interpolation, Property};
+use gltf::Semantic;
 use riggs_exporters::{
     Channel, ChannelValues, Clip, Influences, Joint, MorphWeights, ProxyMesh, SkinnedAsset, Trs,
 };
@@ -98,6 +100,8 @@ fn parse_document(path: &Path, bytes: &[u8]) -> Result<gltf::Gltf, IoError> {
             }
         }
     }
+    super::gltf_indices::check(&value)
+        .map_err(|(place, problem)| IoError::format(path, place, problem))?;
     let root: gltf::json::Root =
         serde_json::from_value(value).map_err(|e| doc_err(e.to_string()))?;
     let document = gltf::Document::from_json(root).map_err(|e| doc_err(e.to_string()))?;
@@ -165,12 +169,25 @@ impl<'a> Reader<'a> {
         if let Some(view) = a.view() {
             let elem = a.size();
             let stride = view.stride().unwrap_or(elem);
-            let need = a.offset() + stride * (count - 1) + elem;
+            if stride < elem {
+                return Err(self.err(
+                    place,
+                    format!(
+                        "accessor {}: byteStride {stride} is less than its {elem}-byte elements",
+                        a.index()
+                    ),
+                ));
+            }
+            let need = stride
+                .checked_mul(count - 1)
+                .and_then(|x| x.checked_add(a.offset() + elem));
             let buf_len = self
                 .buffers
                 .get(view.buffer().index())
                 .map_or(0, |b| b.len());
-            if need > view.length() || view.offset() + view.length() > buf_len {
+            if need.is_none_or(|need| need > view.length())
+                || view.offset() + view.length() > buf_len
+            {
                 return Err(self.err(
                     place,
                     format!(
@@ -181,6 +198,29 @@ impl<'a> Reader<'a> {
             }
         }
         Ok(count)
+    }
+
+    /// Checks an accessor's element shape and component type against what the spec allows
+    /// for its use (the `gltf` crate's readers assume them and panic otherwise).
+    fn check_kind(
+        &self,
+        a: &gltf::Accessor,
+        place: &str,
+        dims: Dimensions,
+        types: &[DataType],
+    ) -> Result<(), IoError> {
+        if a.dimensions() != dims || !types.contains(&a.data_type()) {
+            return Err(self.err(
+                place,
+                format!(
+                    "accessor {} is {:?} of {:?}; expected {dims:?} of one of {types:?}",
+                    a.index(),
+                    a.dimensions(),
+                    a.data_type()
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The parent of every node, refusing a node with two parents or a cycle (the
@@ -316,6 +356,12 @@ impl<'a> Reader<'a> {
         match skin.inverse_bind_matrices() {
             Some(acc) => {
                 let n = self.check_accessor(&acc, "skin.inverseBindMatrices")?;
+                self.check_kind(
+                    &acc,
+                    "skin.inverseBindMatrices",
+                    Dimensions::Mat4,
+                    &[DataType::F32],
+                )?;
                 if n < skin_nodes.len() {
                     return Err(self.err(
                         "skin.inverseBindMatrices",
@@ -410,14 +456,42 @@ impl<'a> Reader<'a> {
                     continue;
                 }
                 for (sem, acc) in prim.attributes() {
-                    self.check_accessor(&acc, &format!("{place}.attributes.{}", sem.to_string()))?;
+                    let at = format!("{place}.attributes.{}", sem.to_string());
+                    self.check_accessor(&acc, &at)?;
+                    match sem {
+                        Semantic::Positions => {
+                            self.check_kind(&acc, &at, Dimensions::Vec3, &[DataType::F32])?
+                        }
+                        Semantic::Joints(_) => self.check_kind(
+                            &acc,
+                            &at,
+                            Dimensions::Vec4,
+                            &[DataType::U8, DataType::U16],
+                        )?,
+                        Semantic::Weights(_) => self.check_kind(
+                            &acc,
+                            &at,
+                            Dimensions::Vec4,
+                            &[DataType::F32, DataType::U8, DataType::U16],
+                        )?,
+                        _ => {}
+                    }
                 }
                 if let Some(acc) = prim.indices() {
-                    self.check_accessor(&acc, &format!("{place}.indices"))?;
+                    let at = format!("{place}.indices");
+                    self.check_accessor(&acc, &at)?;
+                    self.check_kind(
+                        &acc,
+                        &at,
+                        Dimensions::Scalar,
+                        &[DataType::U8, DataType::U16, DataType::U32],
+                    )?;
                 }
                 for (t, target) in prim.morph_targets().enumerate() {
                     if let Some(acc) = target.positions() {
-                        self.check_accessor(&acc, &format!("{place}.targets[{t}].POSITION"))?;
+                        let at = format!("{place}.targets[{t}].POSITION");
+                        self.check_accessor(&acc, &at)?;
+                        self.check_kind(&acc, &at, Dimensions::Vec3, &[DataType::F32])?;
                     }
                 }
                 let r = prim.reader(|b| self.buffers.get(b.index()).map(|v| v.as_slice()));
@@ -599,8 +673,33 @@ impl<'a> Reader<'a> {
         for ch in anim.channels() {
             let place = format!("animations[{}].channels[{}]", anim.index(), ch.index());
             let sampler = ch.sampler();
-            let n_in = self.check_accessor(&sampler.input(), &format!("{place}.sampler.input"))?;
-            self.check_accessor(&sampler.output(), &format!("{place}.sampler.output"))?;
+            let (input_at, output_at) = (
+                format!("{place}.sampler.input"),
+                format!("{place}.sampler.output"),
+            );
+            let n_in = self.check_accessor(&sampler.input(), &input_at)?;
+            self.check_kind(
+                &sampler.input(),
+                &input_at,
+                Dimensions::Scalar,
+                &[DataType::F32],
+            )?;
+            self.check_accessor(&sampler.output(), &output_at)?;
+            // The spec's output types per property (normalized integers for rotations and
+            // morph weights).
+            let ints = [
+                DataType::F32,
+                DataType::I8,
+                DataType::U8,
+                DataType::I16,
+                DataType::U16,
+            ];
+            let (dims, types): (Dimensions, &[DataType]) = match ch.target().property() {
+                Property::Translation | Property::Scale => (Dimensions::Vec3, &[DataType::F32]),
+                Property::Rotation => (Dimensions::Vec4, &ints),
+                Property::MorphTargetWeights => (Dimensions::Scalar, &ints),
+            };
+            self.check_kind(&sampler.output(), &output_at, dims, types)?;
             let r = ch.reader(|b| self.buffers.get(b.index()).map(|v| v.as_slice()));
             let times: Vec<f32> = r
                 .read_inputs()
@@ -1049,6 +1148,106 @@ mod tests {
             "{:?}",
             a.notes
         );
+    }
+
+    /// A one-triangle skinned glTF (two joints, one rotation clip) as JSON with its buffer
+    /// inline.
+    fn triangle_gltf() -> serde_json::Value {
+        let mut bin: Vec<u8> = Vec::new();
+        for v in [0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0] {
+            bin.extend(v.to_le_bytes()); // POSITION, 36 bytes at 0
+        }
+        bin.extend([0u8, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0]); // JOINTS_0, 12 bytes at 36
+        for v in [1f32, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0] {
+            bin.extend(v.to_le_bytes()); // WEIGHTS_0, 48 bytes at 48
+        }
+        for v in [0f32, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.7071, 0.7071] {
+            bin.extend(v.to_le_bytes()); // key times (8 bytes at 96), rotations (32 at 104)
+        }
+        let uri = format!(
+            "data:application/octet-stream;base64,{}",
+            base64::engine::general_purpose::STANDARD.encode(&bin)
+        );
+        let view = |offset: usize, length: usize| serde_json::json!({"buffer": 0, "byteOffset": offset, "byteLength": length});
+        serde_json::json!({
+            "asset": {"version": "2.0"},
+            "buffers": [{"byteLength": bin.len(), "uri": uri}],
+            "bufferViews": [view(0, 36), view(36, 12), view(48, 48), view(96, 8), view(104, 32)],
+            "accessors": [
+                {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                 "min": [0.0, 0.0, 0.0], "max": [1.0, 1.0, 0.0]},
+                {"bufferView": 1, "componentType": 5121, "count": 3, "type": "VEC4"},
+                {"bufferView": 2, "componentType": 5126, "count": 3, "type": "VEC4"},
+                {"bufferView": 3, "componentType": 5126, "count": 2, "type": "SCALAR",
+                 "min": [0.0], "max": [1.0]},
+                {"bufferView": 4, "componentType": 5126, "count": 2, "type": "VEC4"}
+            ],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "JOINTS_0": 1, "WEIGHTS_0": 2}}]}],
+            "nodes": [{"mesh": 0, "skin": 0}, {"children": [2]}, {"translation": [1.0, 0.0, 0.0]}],
+            "skins": [{"joints": [1, 2]}],
+            "animations": [{"channels": [{"sampler": 0, "target": {"node": 2, "path": "rotation"}}],
+                            "samplers": [{"input": 3, "output": 4}]}],
+            "scenes": [{"nodes": [0, 1]}],
+            "scene": 0
+        })
+    }
+
+    #[test]
+    fn out_of_range_indices_types_and_strides_are_errors_not_panics() {
+        let d = std::env::temp_dir().join(format!("riggs-gltf-idx-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let write = |name: &str, v: &serde_json::Value| {
+            let p = d.join(name);
+            std::fs::write(&p, serde_json::to_vec(v).unwrap()).unwrap();
+            p
+        };
+        let ok = read(&write("ok.gltf", &triangle_gltf())).unwrap();
+        assert_eq!((ok.asset.joints.len(), ok.asset.clips.len()), (2, 1));
+        let cases: [(&str, serde_json::Value, &str); 6] = [
+            (
+                "/meshes/0/primitives/0/attributes/POSITION",
+                99.into(),
+                "attributes.POSITION: index 99",
+            ),
+            (
+                "/animations/0/channels/0/target/node",
+                77.into(),
+                "target.node: index 77",
+            ),
+            (
+                // On the weights' 48-byte view, so that the size check passes.
+                "/accessors/1",
+                serde_json::json!({"bufferView": 2, "componentType": 5125, "count": 3, "type": "VEC4"}),
+                "JOINTS_0: accessor 1 is Vec4 of U32",
+            ),
+            (
+                "/accessors/4/componentType",
+                5125.into(),
+                "sampler.output: accessor 4 is Vec4 of U32",
+            ),
+            (
+                "/bufferViews/0/byteStride",
+                4.into(),
+                "byteStride 4 is less than its 12-byte",
+            ),
+            (
+                "/accessors/0/count",
+                (1u64 << 62).into(),
+                "runs past the end of its buffer",
+            ),
+        ];
+        for (i, (pointer, bad, needle)) in cases.into_iter().enumerate() {
+            let mut v = triangle_gltf();
+            let (parent, key) = pointer.rsplit_once('/').unwrap();
+            match v.pointer_mut(parent).unwrap() {
+                serde_json::Value::Array(a) => a[key.parse::<usize>().unwrap()] = bad,
+                o => o[key] = bad,
+            }
+            let name = format!("case{i}.gltf");
+            let e = read(&write(&name, &v)).unwrap_err().to_string();
+            assert!(e.contains(&name) && e.contains(needle), "{pointer}: {e}");
+        }
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
