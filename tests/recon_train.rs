@@ -155,6 +155,18 @@ fn killed_run_resumes_from_its_checkpoint() {
     other.iterations = 99;
     let e = fit(other, &train, &opts).unwrap_err();
     assert!(e.to_string().contains("other settings"), "{e}");
+    // A NaN in an array is refused by name rather than resumed from.
+    let mut bytes = std::fs::read(&ck).unwrap();
+    let hlen = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[20..20 + hlen]).unwrap();
+    assert_eq!(header["arrays"][0][0], "means", "means come first");
+    bytes[20 + hlen + 4..20 + hlen + 8].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&ck, &bytes).unwrap();
+    let e = checkpoint::load(&ck).unwrap_err().to_string();
+    assert!(
+        e.contains("checkpoint.bin") && e.contains("array means") && e.contains("value 1 is NaN"),
+        "{e}"
+    );
     // A corrupt checkpoint is a clear error naming the file.
     std::fs::write(&ck, b"RIGGSCKP garbage").unwrap();
     let e = checkpoint::load(&ck).unwrap_err();

@@ -60,7 +60,7 @@ pub fn preview_file(
         &back.asset,
         preview_times(&back.asset),
         width,
-        width * 3 / 4,
+        width.saturating_mul(3) / 4,
     )?;
     crate::io::dnerf::save_image(png, &img)?;
     Ok(())
@@ -97,6 +97,14 @@ pub fn preview_times(a: &SkinnedAsset) -> [f32; 2] {
     [lo, far.0]
 }
 
+/// Checks a preview panel size (16..=4096 on each side) before anything is drawn or written.
+pub fn check_size(width: u32, height: u32) -> Result<(), PreviewError> {
+    if !(16..=4096).contains(&width) || !(16..=4096).contains(&height) {
+        return Err(PreviewError::Size(width, height));
+    }
+    Ok(())
+}
+
 /// Draws `a`'s mesh at `times` side by side (each panel `width` x `height`), shaded, with
 /// bones (joint to parent) on top. One camera frames both poses.
 pub fn render_preview(
@@ -105,9 +113,7 @@ pub fn render_preview(
     width: u32,
     height: u32,
 ) -> Result<RgbaImage, PreviewError> {
-    if !(16..=4096).contains(&width) || !(16..=4096).contains(&height) {
-        return Err(PreviewError::Size(width, height));
-    }
+    check_size(width, height)?;
     let mesh = a.mesh.as_ref().ok_or(PreviewError::NoMesh)?;
     if mesh.indices.len() < 3 {
         return Err(PreviewError::NoMesh);

@@ -125,6 +125,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.max_influences
     );
     anyhow::ensure!(a.max_key_angle > 0.0, "--max-key-angle must be positive");
+    if a.preview.is_some() {
+        // Before any file is written.
+        riggs::asset::preview::check_size(a.preview_width, a.preview_width.saturating_mul(3) / 4)
+            .context("--preview-width")?;
+    }
     let dump_times: Option<Vec<f32>> = a
         .dump_skinned
         .as_deref()
@@ -133,7 +138,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 .map(|s| {
                     s.trim()
                         .parse::<f32>()
-                        .with_context(|| format!("--dump-skinned: {s:?} is not a time"))
+                        .ok()
+                        .filter(|t| t.is_finite())
+                        .with_context(|| format!("--dump-skinned: {s:?} is not a finite time"))
                 })
                 .collect::<anyhow::Result<_>>()
         })

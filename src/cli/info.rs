@@ -19,31 +19,37 @@ pub struct Args {
 /// Runs `riggs info`.
 pub fn run(a: Args) -> anyhow::Result<()> {
     let v = describe(&a.path).with_context(|| format!("cannot describe {}", a.path.display()))?;
+    let mut text = String::new();
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        text = serde_json::to_string_pretty(&v)? + "\n";
     } else {
-        print_text(&v, 0);
+        print_text(&v, 0, &mut text);
     }
-    Ok(())
+    // A reader that stops early (`riggs info X | head`) is not an error.
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }
 
-fn print_text(v: &Value, indent: usize) {
+fn print_text(v: &Value, indent: usize, out: &mut String) {
     let pad = " ".repeat(indent);
     if let Value::Object(m) = v {
         for (k, x) in m {
             match x {
                 Value::Object(_) => {
-                    println!("{pad}{k}:");
-                    print_text(x, indent + 2);
+                    *out += &format!("{pad}{k}:\n");
+                    print_text(x, indent + 2, out);
                 }
                 Value::Array(items) if items.iter().any(Value::is_object) => {
-                    println!("{pad}{k}:");
+                    *out += &format!("{pad}{k}:\n");
                     for it in items {
-                        print_text(it, indent + 2);
-                        println!();
+                        print_text(it, indent + 2, out);
+                        out.push('\n');
                     }
                 }
-                _ => println!("{pad}{k}: {x}"),
+                _ => *out += &format!("{pad}{k}: {x}\n"),
             }
         }
     }

@@ -171,6 +171,12 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
         a.common.iterations != Some(0),
         "--iterations must be at least 1"
     );
+    if let Some(w) = a.common.arap {
+        anyhow::ensure!(
+            w.is_finite() && w >= 0.0,
+            "--arap {w} must be a finite weight >= 0"
+        );
+    }
     let ds = dnerf::read(&a.common.dataset)
         .with_context(|| format!("{}: cannot read the dataset", a.common.dataset.display()))?;
     let max_side = a
@@ -219,6 +225,9 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
     };
     write_outputs(&a.common.out, &trainer, &test, psnr, ssim, duration)?;
     let seconds = trainer.seconds;
+    if test.is_empty() {
+        eprintln!("note: the dataset has no test or val frames: no test PSNR or SSIM");
+    }
     if !a.json {
         eprintln!(
             "{} iterations, {} Gaussians, {} nodes, {:.1} s ({:.0} ms/iteration at {}x{}); test PSNR {psnr:.2} dB, SSIM {ssim:.4}",

@@ -95,9 +95,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.fov
     );
     anyhow::ensure!(a.turntable != Some(0), "--turntable needs at least 1 view");
+    anyhow::ensure!(
+        a.azimuth.is_finite() && a.elevation.is_finite(),
+        "--azimuth {} and --elevation {} must be finite degrees",
+        a.azimuth,
+        a.elevation
+    );
     let g = riggs::io::gaussian_ply::read(&a.input)?;
     g.validate()
         .with_context(|| format!("{}", a.input.display()))?;
+    anyhow::ensure!(
+        !g.is_empty(),
+        "{}: holds no Gaussians: nothing to render",
+        a.input.display()
+    );
     let params = Params::from(&g);
     let (centre, radius) = frame(&g.positions);
     let fov = a.fov.to_radians();

@@ -258,7 +258,8 @@ pub fn parse(text: &str, path: &Path) -> Result<Bvh, IoError> {
     p.expect("Frame")?;
     p.expect("Time:")?;
     let frame_time = p.number()?;
-    if !(frame_time > 0.0 && frame_time.is_finite()) {
+    // Stored as f32: a time that rounds to 0 or overflows there is refused too.
+    if !(frame_time > 0.0 && (frame_time as f32) > 0.0 && (frame_time as f32).is_finite()) {
         return Err(p.err(
             p.toks[p.at - 1].1,
             format!("Frame Time {frame_time} is not a positive number of seconds"),
@@ -532,8 +533,11 @@ Frame Time: 0.5
             e.contains("line 26") && e.contains("past the last frame"),
             "{e}"
         );
-        let e = err(&CHAIN.replace("Frame Time: 0.5", "Frame Time: nan"));
-        assert!(e.contains("line 23"), "{e}");
+        for t in ["nan", "1e-50", "1e300"] {
+            let e = err(&CHAIN.replace("Frame Time: 0.5", &format!("Frame Time: {t}")));
+            let named = e.contains("Frame Time") || e.contains("not a finite number");
+            assert!(e.contains("line 23") && named, "{t}: {e}");
+        }
         let e = err(&CHAIN.replace(
             "OFFSET 0 1 0\n    CHANNELS 2",
             "OFFSET 0 inf 0\n    CHANNELS 2",

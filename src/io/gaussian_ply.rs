@@ -226,7 +226,18 @@ mod tests {
         g.positions[1][0] = f32::NAN;
         let p = d.join("nan.ply");
         write(&p, &g).unwrap();
-        assert!(read(&p).unwrap_err().to_string().contains("NaN"));
+        let e = read(&p).unwrap_err().to_string();
+        assert!(e.contains("Gaussian 1: position is NaN"), "{e}");
+        let mut g = sample(0, true);
+        if let Scales::Isotropic(s) = &mut g.scales {
+            s[2] = f32::INFINITY;
+        }
+        write(&p, &g).unwrap();
+        let e = read(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("nan.ply") && e.contains("Gaussian 2: scale"),
+            "{e}"
+        );
         ply::write(&d.join("plain.ply"), &["x", "y", "z"], &[0.0; 3], &[]).unwrap();
         assert!(read(&d.join("plain.ply"))
             .unwrap_err()

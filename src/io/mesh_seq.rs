@@ -240,6 +240,18 @@ mod tests {
         triangle_ply(&d.join("a1.ply"), 0.0, [0, 1, 2]);
         triangle_ply(&d.join("a2.ply"), 1.0, [0, 1, 2]);
         assert_eq!(read(&d, 24.0).unwrap().frames(), 2);
+        // A folder's frames are timed by the rate: one that is not positive is refused by name.
+        for fps in [0.0, -24.0, f32::NAN, f32::INFINITY] {
+            let opt = super::super::LoadOptions {
+                fps,
+                ..Default::default()
+            };
+            let e = super::super::load_motion(&d, &opt).unwrap_err().to_string();
+            assert!(
+                e.contains("frame rate") && e.contains("not a positive number"),
+                "{e}"
+            );
+        }
         triangle_ply(&d.join("a3.ply"), 1.0, [0, 2, 1]);
         assert!(read(&d, 24.0).unwrap_err().to_string().contains("a3.ply"));
         std::fs::remove_dir_all(&d).unwrap();

@@ -90,6 +90,14 @@ pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
             });
         }
     }
+    // Frame folders are timed by the rate alone.
+    if !(opt.fps.is_finite() && opt.fps > 0.0) {
+        return Err(IoError::format(
+            path,
+            "frame rate",
+            format!("{} frames per second is not a positive number", opt.fps),
+        ));
+    }
     let plys = mesh_seq::natural_files(path, &["ply"])?;
     if let Some(first) = plys.first() {
         if gaussian_ply::is_gaussian(first)? {

@@ -240,6 +240,23 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<Vec<Element>, IoError> {
         }
         out.push(e);
     }
+    // Data past the last declared element means the header's counts are wrong.
+    let extra = if format == Format::Ascii {
+        tokens.count()
+    } else {
+        data.len() - pos
+    };
+    if extra > 0 {
+        let what = if format == Format::Ascii {
+            "values"
+        } else {
+            "bytes"
+        };
+        return Err(err(
+            "body".into(),
+            format!("{extra} {what} past the last declared element (a header count is too small?)"),
+        ));
+    }
     Ok(out)
 }
 
@@ -342,6 +359,8 @@ mod tests {
             (b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 nan 1\n", "not a whole number"),
             (b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 1.5 1\n", "not a whole number"),
             (b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 -1 1\n", "not a whole number"),
+            (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n2\n", "1 values past the last"),
+            (b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nend_header\n\0\0\0\0\0\0\0\0", "4 bytes past the last"),
         ] {
             let e = parse(Path::new("f.ply"), bytes).unwrap_err().to_string();
             assert!(e.contains("f.ply") && e.contains(needle), "{e}");

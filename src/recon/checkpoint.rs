@@ -178,6 +178,13 @@ pub fn load(path: &Path) -> Result<Trainer, IoError> {
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
+        // Training never writes one; resuming from it would spread it through the model.
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(bad(
+                &format!("array {name}"),
+                format!("value {i} is NaN or infinite"),
+            ));
+        }
         off += len * 4;
         arrays.insert(name.clone(), v);
     }

@@ -66,8 +66,25 @@ fn u32_bytes(v: impl Iterator<Item = u32>) -> Vec<u8> {
     v.flat_map(|x| x.to_le_bytes()).collect()
 }
 
+/// `dir/name`, refusing a name that is not a plain file name in the rig's folder (a rig
+/// must not make riggs read elsewhere).
+fn inside(dir: &Path, name: &str) -> Result<std::path::PathBuf, IoError> {
+    let plain = matches!(
+        Path::new(name).components().collect::<Vec<_>>().as_slice(),
+        [std::path::Component::Normal(_)]
+    );
+    if !plain {
+        return Err(IoError::format(
+            dir.join(RIG_JSON),
+            "files",
+            format!("{name:?} is not a file name inside the rig's folder"),
+        ));
+    }
+    Ok(dir.join(name))
+}
+
 fn read_exact(dir: &Path, name: &str, count: usize) -> Result<Vec<[u8; 4]>, IoError> {
-    let p = dir.join(name);
+    let p = inside(dir, name)?;
     let meta = std::fs::metadata(&p).map_err(|e| IoError::os(&p, e))?;
     if meta.len() != (count * 4) as u64 {
         return Err(IoError::format(
@@ -246,7 +263,7 @@ impl Rig {
         let rot = read_f32(dir, &h.files.rotations, h.frames * h.joints * 4)?;
         let tr = read_f32(dir, &h.files.root_translation, h.frames * 3)?;
         let gaussians = match &h.gaussians {
-            Some(name) => Some(crate::io::gaussian_ply::read(&dir.join(name))?),
+            Some(name) => Some(crate::io::gaussian_ply::read(&inside(dir, name)?)?),
             None => None,
         };
         let rig = Rig {

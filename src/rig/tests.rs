@@ -400,6 +400,17 @@ fn rig_round_trips_through_its_folder_and_bad_files_are_refused() {
     std::fs::write(dir.join("weights.f32"), [0u8; 7]).unwrap();
     let e = super::Rig::load(&dir).unwrap_err().to_string();
     assert!(e.contains("weights.f32") && e.contains("bytes"), "{e}");
+    // A header whose files point out of the folder is refused before anything is opened.
+    let json = std::fs::read_to_string(dir.join("rig.json")).unwrap();
+    for outside in ["/etc/passwd", "../weights.f32", "sub/weights.f32"] {
+        let bad = json.replace("\"weights.f32\"", &format!("{outside:?}"));
+        std::fs::write(dir.join("rig.json"), bad).unwrap();
+        let e = super::Rig::load(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains("rig.json") && e.contains("not a file name inside"),
+            "{e}"
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -82,14 +82,30 @@ impl Gaussians {
                 n * c
             )));
         }
-        let finite = self.positions.iter().flatten().all(|v| v.is_finite())
-            && self.rotations.iter().flatten().all(|v| v.is_finite())
-            && self.opacity_logits.iter().all(|v| !v.is_nan())
-            && self.sh.iter().flatten().all(|v| v.is_finite());
-        if !finite {
-            return Err(SceneError::Invalid(
-                "Gaussians contain NaN or infinite values".into(),
-            ));
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+        for i in 0..n {
+            let scale_ok = match &self.scales {
+                Scales::Isotropic(s) => s[i].is_finite(),
+                Scales::Anisotropic(s) => finite(&s[i]),
+            };
+            // An opacity logit of +-inf is a valid fully opaque / transparent Gaussian.
+            let bad = [
+                ("position", !finite(&self.positions[i])),
+                ("scale", !scale_ok),
+                ("rotation", !finite(&self.rotations[i])),
+                ("opacity", self.opacity_logits[i].is_nan()),
+                (
+                    "colour (SH)",
+                    !finite(self.sh[i * c..(i + 1) * c].as_flattened()),
+                ),
+            ]
+            .into_iter()
+            .find(|(_, b)| *b);
+            if let Some((what, _)) = bad {
+                return Err(SceneError::Invalid(format!(
+                    "Gaussian {i}: {what} is NaN or infinite"
+                )));
+            }
         }
         Ok(())
     }
