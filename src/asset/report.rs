@@ -170,6 +170,12 @@ pub fn prepare(input: &Input, s: &Settings) -> Result<Prepared, ReportError> {
     // what writing costs; the detail report measures the capture.
     let reference = sample(&input.asset, &asset, &input.times);
     let diagonal = diagonal(&reference);
+    if !diagonal.is_finite() {
+        return Err(ReportError::Setting(
+            "the skinned positions span an infinite box (rest points or poses overflow f32)"
+                .into(),
+        ));
+    }
     let tolerance = s.key_tolerance.unwrap_or(1e-4 * diagonal);
     if !(tolerance.is_finite() && tolerance >= 0.0) {
         return Err(ReportError::Setting(format!(
