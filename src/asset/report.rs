@@ -172,8 +172,7 @@ pub fn prepare(input: &Input, s: &Settings) -> Result<Prepared, ReportError> {
     let diagonal = diagonal(&reference);
     if !diagonal.is_finite() {
         return Err(ReportError::Setting(
-            "the skinned positions span an infinite box (rest points or poses overflow f32)"
-                .into(),
+            "the skinned positions span an infinite box (rest points or poses overflow f32)".into(),
         ));
     }
     let tolerance = s.key_tolerance.unwrap_or(1e-4 * diagonal);

@@ -91,8 +91,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         // Reconstructed motion is noisy, and re-fitting the poses in the polish fits the
         // noise (held-out rig error jumpingjack 1.06 -> 1.54 %, walker 3.45 -> 4.95 %):
         // only the rest shape and weights are polished.
+        // A 100x stronger temporal prior once the skeleton is fixed keeps thin parts from
+        // turning about their axis between frames (see RigOptions::pose_smooth).
         &RigOptions {
             polish_rounds: 1,
+            pose_smooth: Some(1e-2),
             ..RigOptions::default()
         },
     )

@@ -80,6 +80,10 @@ pub struct RigOptions {
     /// Final rounds of rest shape and weights of every element (the poses re-fitted between
     /// rounds) once the skeleton is fixed; 0 keeps the sampled rest frame.
     pub polish_rounds: usize,
+    /// Strength of the temporal prior on the poses once the skeleton is fixed (None: the
+    /// structure search's `fit.smooth`). Reconstructed motion needs a stronger one than the
+    /// search: its thin parts turn about their own axis from frame to frame.
+    pub pose_smooth: Option<f64>,
 }
 
 impl Default for RigOptions {
@@ -101,6 +105,7 @@ impl Default for RigOptions {
             holdout_every: 5,
             motion_labels: false,
             polish_rounds: 3,
+            pose_smooth: None,
         }
     }
 }
@@ -320,6 +325,18 @@ pub fn rig_motion(
         );
     }
     let mut poses = st.poses;
+    let pose_fit = FitOptions {
+        smooth: o.pose_smooth.unwrap_or(o.fit.smooth),
+        ..o.fit.clone()
+    };
+    if pose_fit.smooth != o.fit.smooth {
+        // Each pass pulls every frame toward its neighbours' previous poses, so a few
+        // passes spread the prior over more than one frame.
+        let pb = fit::Problem::new(&bones, &st.rest, &st.w);
+        for _ in 0..POSE_SMOOTH_PASSES {
+            poses = fit::fit_poses(&pb, &targets, &poses, &pose_fit);
+        }
+    }
     stabilise(
         &fit::Problem::new(&bones, &st.rest, &st.w),
         &targets,
@@ -352,7 +369,7 @@ pub fn rig_motion(
                 let rest_sub = sub.rest_of(&cur);
                 let w_sub = sub.weights(&w);
                 let pb = fit::Problem::new(&bones, &rest_sub, &w_sub);
-                poses = fit::fit_poses(&pb, &targets, &poses, &o.fit);
+                poses = fit::fit_poses(&pb, &targets, &poses, &pose_fit);
                 stabilise(&pb, &targets, &mut poses);
             }
             cur = fit::fit_rest(&bones, &rest, &w, &all_targets, &poses);
@@ -416,7 +433,7 @@ pub fn rig_motion(
                     target,
                     init,
                     &init.local,
-                    o.fit.smooth,
+                    pose_fit.smooth,
                     o.fit.sweeps * 2,
                     o.fit.gn_iters,
                 );
@@ -491,6 +508,9 @@ pub fn rig_motion(
         nodes: node_rest,
     })
 }
+
+/// Pose fits with `RigOptions::pose_smooth` once the skeleton is fixed.
+const POSE_SMOOTH_PASSES: usize = 3;
 
 /// Fixes the turns the data leaves free and re-fits frames whose keys jump, so the keys
 /// interpolate (see [`fit::canonical_gauge`] and [`fit::continuity_pass`]).

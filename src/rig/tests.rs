@@ -1273,3 +1273,62 @@ fn the_structure_search_sees_every_other_frame_and_gives_back_all_of_them() {
     let targets = vec![&frame[..]; 31];
     assert_eq!(super::Strided::new(&targets).targets.len(), 31);
 }
+
+/// Mean angle (radians) between each interior frame's local rotation and the mean of its
+/// neighbours': the jitter of the keys, free of the smooth motion.
+fn key_jitter(a: &crate::scene::Animation) -> f64 {
+    let q = |t: usize, j: usize| DQuat::from_array(a.rotations[t * a.joints + j].map(f64::from));
+    let (mut sum, mut n) = (0.0, 0);
+    for t in 1..a.frames().saturating_sub(1) {
+        for j in 0..a.joints {
+            let (p, c, mut nx) = (q(t - 1, j), q(t, j), q(t + 1, j));
+            if p.dot(nx) < 0.0 {
+                nx = -nx;
+            }
+            sum += c.angle_between((p + nx).normalize());
+            n += 1;
+        }
+    }
+    sum / n.max(1) as f64
+}
+
+#[test]
+fn a_stronger_pose_prior_once_the_skeleton_is_fixed_calms_noisy_keys() {
+    // The bending tube with every point moved by noise each frame, as a reconstruction's
+    // Gaussians are: the keys follow the noise unless the prior holds them.
+    let (_, clean) = tube_sequence(&bending_poses(3, 30, 0.8));
+    let mut state = 12345u64;
+    let mut noise = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32 * 0.06
+    };
+    let frames: Vec<Vec<[f32; 3]>> = (0..clean.frames())
+        .map(|f| {
+            clean
+                .frame(f)
+                .iter()
+                .map(|p| p.map(|x| x + noise()))
+                .collect()
+        })
+        .collect();
+    let seq = Sequence::from_frames(clean.times.clone(), frames, vec![]).unwrap();
+    let rig = |pose_smooth| {
+        let o = super::RigOptions {
+            pose_smooth,
+            ..super::RigOptions::default()
+        };
+        super::rig_motion(&seq, None, None, None, &o).unwrap()
+    };
+    let (base, calm) = (rig(None), rig(Some(1e-2)));
+    // Same skeleton: the prior acts only once the structure is chosen.
+    assert_eq!(base.rig.skeleton, calm.rig.skeleton);
+    let (jb, jc) = (
+        key_jitter(&base.rig.animation),
+        key_jitter(&calm.rig.animation),
+    );
+    assert!(jc < 0.7 * jb, "key jitter {jb} -> {jc} rad");
+    let (eb, ec) = (base.metrics.rmse_pct, calm.metrics.rmse_pct);
+    assert!(ec < 1.1 * eb, "rmse {eb} -> {ec} %");
+}
