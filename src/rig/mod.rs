@@ -329,19 +329,15 @@ pub fn rig_motion(
         smooth: o.pose_smooth.unwrap_or(o.fit.smooth),
         ..o.fit.clone()
     };
+    let pb = fit::Problem::new(&bones, &st.rest, &st.w);
     if pose_fit.smooth != o.fit.smooth {
         // Each pass pulls every frame toward its neighbours' previous poses, so a few
         // passes spread the prior over more than one frame.
-        let pb = fit::Problem::new(&bones, &st.rest, &st.w);
         for _ in 0..POSE_SMOOTH_PASSES {
             poses = fit::fit_poses(&pb, &targets, &poses, &pose_fit);
         }
     }
-    stabilise(
-        &fit::Problem::new(&bones, &st.rest, &st.w),
-        &targets,
-        &mut poses,
-    );
+    stabilise(&pb, &targets, &mut poses);
     // Weights (and rest positions) of every element against the fitted, gauge-fixed poses
     // (the weights follow the poses, so the gauge fix costs no accuracy).
     let (w, rest) = {
