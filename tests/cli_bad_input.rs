@@ -81,6 +81,26 @@ fn mesh_sequence_topology_and_nan() {
     info_fails(&d, &["f2.obj", "differ"]);
     std::fs::write(d.join("f2.obj"), "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
     info_fails(&d, &["f2.obj", "NaN"]);
+    // A valid two-frame folder with bad rigging settings.
+    std::fs::write(d.join("f2.obj"), "v 0 0 0\nv 1 0 0\nv 0 1.5 0\nf 1 2 3\n").unwrap();
+    let (dir, out) = (
+        d.to_string_lossy(),
+        d.join("rig").to_string_lossy().into_owned(),
+    );
+    fails_with(
+        &["rig", &dir, "--out", &out, "--fps", "0"],
+        &["frame rate", "not a positive number"],
+    );
+    fails_with(
+        &["rig", &dir, "--out", &out, "--pose-smooth=-1"],
+        &["--pose-smooth -1"],
+    );
+    fails_with(
+        &["rig", &dir, "--out", &out, "--pose-smooth=nan"],
+        &["--pose-smooth NaN"],
+    );
+    succeeds(&["rig", &dir, "--out", &out, "--pose-smooth", "1e-2", "-q"]);
+    assert!(d.join("rig/rig.json").is_file());
     std::fs::remove_dir_all(&d).unwrap();
 }
 

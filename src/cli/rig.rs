@@ -59,6 +59,11 @@ pub struct Args {
     /// them, once the skeleton is fixed (0: keep the sampled rest frame as the rest shape).
     #[arg(long, default_value_t = 3)]
     pub polish_rounds: usize,
+    /// Temporal prior on the poses once the skeleton is fixed (the search uses 1e-4). For
+    /// noisy captures, such as another tool's Gaussian sequence: `riggs run` uses 1e-2 on
+    /// its reconstructions, where thin parts otherwise turn about their axis between keys.
+    #[arg(long)]
+    pub pose_smooth: Option<f64>,
 }
 
 /// Runs `riggs rig`.
@@ -103,6 +108,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.merge_rel
     );
     o.merge_rel = a.merge_rel;
+    if let Some(p) = a.pose_smooth {
+        anyhow::ensure!(
+            p.is_finite() && p >= 0.0,
+            "--pose-smooth {p} must be a number >= 0"
+        );
+    }
+    o.pose_smooth = a.pose_smooth;
     let res = rig_motion(&m.sequence, None, None, m.gaussians.clone(), &o)
         .with_context(|| format!("{}: cannot rig", a.input.display()))?;
     let mut metrics = res.metrics;
