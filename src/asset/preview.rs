@@ -60,7 +60,7 @@ pub fn preview_file(
         &back.asset,
         preview_times(&back.asset),
         width,
-        width.saturating_mul(3) / 4,
+        panel_height(width),
     )?;
     crate::io::dnerf::save_image(png, &img)?;
     Ok(())
@@ -95,6 +95,11 @@ pub fn preview_times(a: &SkinnedAsset) -> [f32; 2] {
             |best, x| if x.1 > best.1 { x } else { best },
         );
     [lo, far.0]
+}
+
+/// The height of a [`preview_file`] panel `width` wide (3/4 of it).
+pub fn panel_height(width: u32) -> u32 {
+    width.saturating_mul(3) / 4
 }
 
 /// Checks a preview panel size (16..=4096 on each side) before anything is drawn or written.

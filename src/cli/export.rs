@@ -127,8 +127,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     anyhow::ensure!(a.max_key_angle > 0.0, "--max-key-angle must be positive");
     if a.preview.is_some() {
         // Before any file is written.
-        riggs::asset::preview::check_size(a.preview_width, a.preview_width.saturating_mul(3) / 4)
-            .context("--preview-width")?;
+        use riggs::asset::preview::{check_size, panel_height};
+        check_size(a.preview_width, panel_height(a.preview_width)).context("--preview-width")?;
     }
     let dump_times: Option<Vec<f32>> = a
         .dump_skinned
