@@ -336,6 +336,7 @@ mod tests {
                 joints: 2,
                 rotations,
                 root_translation: (0..frames).map(|t| [0.02 * t as f32, 0.0, 0.0]).collect(),
+                slides: Vec::new(),
             },
             rest_points: pts,
             faces: (0..n as u32 - 2).map(|i| [i, i + 1, i + 2]).collect(),

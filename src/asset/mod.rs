@@ -152,6 +152,23 @@ pub fn from_rig_with(
             values: ChannelValues::Rotation(rot),
         });
     }
+    // A sliding joint's slide is in its parent's frame, after its rotation: on top of its
+    // rest offset (its node sits at its bone's head); other joints get no translation keys.
+    let sliding = anim.sliding();
+    for j in (0..nj).filter(|&j| sliding[j] && sk.parents[j].is_some()) {
+        let base = joints[j + off].rest.translation;
+        let tr: Vec<[f32; 3]> = (0..anim.frames())
+            .map(|t| {
+                let s = anim.slide(t, j);
+                [base[0] + s[0], base[1] + s[1], base[2] + s[2]]
+            })
+            .collect();
+        channels.push(Channel {
+            joint: j + off,
+            times: times.clone(),
+            values: ChannelValues::Translation(tr),
+        });
+    }
     // tau is added after everything: on the common root, or on the single root's translation.
     let (tau_joint, base) = if common {
         (0, [0.0f32; 3])
@@ -330,6 +347,7 @@ mod tests {
             root_translation: (0..frames)
                 .map(|t| [0.1 * t as f32, 0.0, -0.05 * t as f32])
                 .collect(),
+            slides: Vec::new(),
         };
         Rig {
             skeleton,
@@ -359,7 +377,8 @@ mod tests {
                     .map_or(sk.rest[j], |p| sk.rest[p])
                     .map(|v| v as f64),
             );
-            let a = DMat4::from_translation(pivot) * r * DMat4::from_translation(-pivot);
+            let s = DVec3::from_array(rig.animation.slide(frame, j).map(|v| v as f64));
+            let a = DMat4::from_translation(pivot + s) * r * DMat4::from_translation(-pivot);
             g.push(match sk.parents[j] {
                 Some(p) => g[p] * a,
                 None => a,
@@ -401,6 +420,29 @@ mod tests {
     #[test]
     fn asset_reproduces_the_rig_lbs_at_every_frame() {
         assert_reproduces(&y_rig(false));
+    }
+
+    #[test]
+    fn sliding_joints_get_translation_keys_and_still_match() {
+        let mut rig = y_rig(false);
+        let (nj, frames) = (4, rig.animation.frames());
+        // Joint 2 telescopes along its bone, joint 3 sits still (zero slides everywhere).
+        rig.animation.slides = (0..frames * nj)
+            .map(|k| match k % nj {
+                2 => [-0.1 * (k / nj) as f32, 0.1 * (k / nj) as f32, 0.0],
+                _ => [0.0; 3],
+            })
+            .collect();
+        assert_eq!(rig.animation.sliding(), vec![false, false, true, false]);
+        let a = from_rig(&rig, "y").unwrap();
+        let translated: Vec<usize> = a.clips[0]
+            .channels
+            .iter()
+            .filter(|c| matches!(c.values, ChannelValues::Translation(_)))
+            .map(|c| c.joint)
+            .collect();
+        assert_eq!(translated, vec![2, 0], "the slide, then tau on the root");
+        assert_reproduces(&rig);
     }
 
     #[test]

@@ -179,10 +179,7 @@ fn synthetic_chain(n: usize, t: usize) -> anyhow::Result<riggs::scene::Sequence>
     use riggs::rig::fit::{globals, Bones, Pose};
     let segs = 8usize;
     let joints: Vec<DVec3> = (0..=segs).map(|i| DVec3::X * i as f64 * 0.25).collect();
-    let b = Bones {
-        parents: (0..=segs).map(|i| i.checked_sub(1)).collect(),
-        joints,
-    };
+    let b = Bones::new((0..=segs).map(|i| i.checked_sub(1)).collect(), joints);
     let around = 16usize;
     let rings = n.div_ceil(around).max(1);
     let pts: Vec<(DVec3, usize)> = (0..n)
@@ -197,12 +194,12 @@ fn synthetic_chain(n: usize, t: usize) -> anyhow::Result<riggs::scene::Sequence>
     let frames: Vec<Vec<[f32; 3]>> = (0..t)
         .map(|f| {
             let s = f as f64 / t as f64 * std::f64::consts::TAU;
-            let pose = Pose {
-                local: (0..=segs)
+            let pose = Pose::new(
+                (0..=segs)
                     .map(|j| DQuat::from_axis_angle(DVec3::Z, 0.4 * (s + j as f64 * 0.6).sin()))
                     .collect(),
-                tau: DVec3::new(0.1 * s.sin(), 0.0, 0.0),
-            };
+                DVec3::new(0.1 * s.sin(), 0.0, 0.0),
+            );
             let g = globals(&b, &pose);
             pts.iter()
                 .map(|(x, j)| g[*j].apply(*x).as_vec3().to_array())

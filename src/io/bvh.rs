@@ -192,6 +192,7 @@ impl Bvh {
             joints: self.len(),
             rotations,
             root_translation,
+            slides: Vec::new(),
         }
     }
 }

@@ -484,10 +484,10 @@ mod tests {
                 [0.2 * rng.normal(), y, 0.2 * rng.normal()]
             })
             .collect();
-        let bones = Bones {
-            parents: vec![None, Some(0)],
-            joints: vec![DVec3::ZERO, DVec3::new(0.0, 1.0, 0.0)],
-        };
+        let bones = Bones::new(
+            vec![None, Some(0)],
+            vec![DVec3::ZERO, DVec3::new(0.0, 1.0, 0.0)],
+        );
         let weights = Weights {
             k: 2,
             bone: (0..n).flat_map(|_| [0u32, 1]).collect(),
@@ -498,12 +498,14 @@ mod tests {
                 })
                 .collect(),
         };
-        let pose = |a: f64| Pose {
-            local: vec![
-                DQuat::from_rotation_z(0.1 * a),
-                DQuat::from_rotation_x(0.6 * a),
-            ],
-            tau: DVec3::new(0.05 * a, 0.0, 0.0),
+        let pose = |a: f64| {
+            Pose::new(
+                vec![
+                    DQuat::from_rotation_z(0.1 * a),
+                    DQuat::from_rotation_x(0.6 * a),
+                ],
+                DVec3::new(0.05 * a, 0.0, 0.0),
+            )
         };
         let gaussians = Params {
             means,
@@ -706,6 +708,7 @@ mod tests {
                     .flat_map(|p| p.local.iter().map(|q| q.as_quat().to_array()))
                     .collect(),
                 root_translation: m.poses.iter().map(|p| p.tau.as_vec3().to_array()).collect(),
+                slides: Vec::new(),
             },
             rest_points: m.gaussians.means.clone(),
             faces: Vec::new(),

@@ -36,9 +36,25 @@ pub struct Bones {
     pub parents: Vec<Option<usize>>,
     /// Rest joint positions.
     pub joints: Vec<DVec3>,
+    /// Bones that also translate against their parent (a prismatic joint: a telescoping
+    /// arm); the others only turn about their pivot.
+    pub sliding: Vec<bool>,
 }
 
 impl Bones {
+    /// A skeleton whose bones only turn.
+    pub fn new(parents: Vec<Option<usize>>, joints: Vec<DVec3>) -> Bones {
+        let sliding = vec![false; parents.len()];
+        Bones {
+            parents,
+            joints,
+            sliding,
+        }
+    }
+    /// True when bone j translates against its parent (never for a root: tau moves it).
+    pub fn slides(&self, j: usize) -> bool {
+        self.parents[j].is_some() && self.sliding.get(j).copied().unwrap_or(false)
+    }
     /// Number of bones (= joints).
     pub fn len(&self) -> usize {
         self.parents.len()
@@ -67,22 +83,28 @@ impl Bones {
     }
 }
 
-/// One frame's pose: local rotation per bone about its pivot, and the root translation.
+/// One frame's pose: local rotation per bone about its pivot, the root translation, and the
+/// slide of each sliding bone.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Pose {
     /// Local rotations.
     pub local: Vec<DQuat>,
     /// Root translation tau.
     pub tau: DVec3,
+    /// Translation of each bone in its parent's frame, applied after its rotation (zero
+    /// for bones that do not slide): `A_j = [R_j | c - R_j c + s_j]`.
+    pub slide: Vec<DVec3>,
 }
 
 impl Pose {
     /// The rest pose.
     pub fn identity(j: usize) -> Pose {
-        Pose {
-            local: vec![DQuat::IDENTITY; j],
-            tau: DVec3::ZERO,
-        }
+        Pose::new(vec![DQuat::IDENTITY; j], DVec3::ZERO)
+    }
+    /// A pose of rotations and a root translation, no bone sliding.
+    pub fn new(local: Vec<DQuat>, tau: DVec3) -> Pose {
+        let slide = vec![DVec3::ZERO; local.len()];
+        Pose { local, tau, slide }
     }
 }
 
@@ -90,7 +112,10 @@ impl Pose {
 pub fn globals(b: &Bones, p: &Pose) -> Vec<Rigid> {
     let mut g: Vec<Rigid> = Vec::with_capacity(b.len());
     for j in 0..b.len() {
-        let a = Rigid::about(p.local[j], b.pivot(j));
+        let mut a = Rigid::about(p.local[j], b.pivot(j));
+        if b.slides(j) {
+            a.t += p.slide[j];
+        }
         g.push(match b.parents[j] {
             Some(pa) => g[pa].mul(&a),
             None => Rigid {
@@ -102,11 +127,22 @@ pub fn globals(b: &Bones, p: &Pose) -> Vec<Rigid> {
     g
 }
 
-/// Local pose from world transforms that satisfy the hierarchy.
-fn pose_from_globals(b: &Bones, g: &[Rigid]) -> Pose {
+/// Local pose from world transforms that satisfy the hierarchy (a bone that does not slide
+/// keeps only its rotation against its parent).
+pub fn pose_from_globals(b: &Bones, g: &[Rigid]) -> Pose {
+    let mut slide = vec![DVec3::ZERO; b.len()];
     let local: Vec<DQuat> = (0..b.len())
         .map(|j| match b.parents[j] {
-            Some(p) => (g[p].r.inverse() * g[j].r).normalize(),
+            Some(p) => {
+                let r = (g[p].r.inverse() * g[j].r).normalize();
+                if b.slides(j) {
+                    // A_j = G_p^-1 G_j; its translation less the turn about the pivot.
+                    let c = b.pivot(j);
+                    let t = g[p].r.inverse() * (g[j].t - g[p].t);
+                    slide[j] = t - (c - r * c);
+                }
+                r
+            }
             None => g[j].r,
         })
         .collect();
@@ -116,7 +152,7 @@ fn pose_from_globals(b: &Bones, g: &[Rigid]) -> Pose {
     } else {
         g[0].t - (p0 - g[0].r * p0)
     };
-    Pose { local, tau }
+    Pose { local, tau, slide }
 }
 
 /// Sparse weights in f64: `k` (bone, weight) slots per element, zero-weight slots unused.
@@ -634,8 +670,8 @@ impl<'a> Problem<'a> {
 
     /// The rigid motion of bone j's subtree about its world pivot `c` that best fits the
     /// targets with every other bone held (rotation pulled toward `q0` by `prior`; a root
-    /// also translates). Residual model, per element: v - out = R (x - s c) + s c (+ s t at
-    /// a root), x the subtree's blended part and s its weight; h below is sum (x - s c)
+    /// or a sliding bone also translates). Residual model, per element: v - out =
+    /// R (x - s c) + s c (+ s t when it translates), x the subtree's blended part and s its weight; h below is sum (x - s c)
     /// (v - out - s c)^T, summed over bone pairs.
     #[allow(clippy::too_many_arguments)]
     fn block_step(
@@ -648,10 +684,11 @@ impl<'a> Problem<'a> {
         q0: DQuat,
         prior: f64,
     ) -> Rigid {
-        let root = self.bones.parents[j].is_none();
+        // A root, or a sliding bone, also translates.
+        let free = self.bones.parents[j].is_none() || self.bones.slides(j);
         let co = c - fm.o;
         let (mut h, mut spread) = (DMat3::ZERO, 0.0);
-        // At a root: sum s^2, sum s (x - s c) and sum s (v - out - s c).
+        // For the translation: sum s^2, sum s (x - s c) and sum s (v - out - s c).
         let (mut s2, mut sa, mut sb) = (0.0, DVec3::ZERO, DVec3::ZERO);
         for &a in &self.sub_bones[j] {
             let ta = at[a] - c;
@@ -676,7 +713,7 @@ impl<'a> Problem<'a> {
                 }
             }
         }
-        if !root {
+        if !free {
             let r = rotation_from_covariance(h, q0, prior * spread.max(1e-300));
             return Rigid::about(r, c);
         }
@@ -1656,6 +1693,12 @@ pub fn interpolate(a: &Pose, b: &Pose, t0: f64, t1: f64, t: f64) -> Pose {
             .map(|(x, y)| x.slerp(*y, s).normalize())
             .collect(),
         tau: a.tau.lerp(b.tau, s),
+        slide: a
+            .slide
+            .iter()
+            .zip(&b.slide)
+            .map(|(x, y)| x.lerp(*y, s))
+            .collect(),
     }
 }
 
@@ -1688,7 +1731,12 @@ pub fn refine_joints(b: &Bones, rest: &[DVec3], w: &Weights, targets: &[&[[f32; 
     let mut out = b.clone();
     let children = b.children();
     for p in 0..nb {
-        let mut meet: Vec<usize> = children[p].clone();
+        // A sliding child meets its parent at no fixed point.
+        let mut meet: Vec<usize> = children[p]
+            .iter()
+            .copied()
+            .filter(|&c| !b.slides(c))
+            .collect();
         if meet.is_empty() {
             continue;
         }

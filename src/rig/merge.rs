@@ -76,6 +76,15 @@ pub fn reattach(b: &Bones, j: usize, target: usize, weak: &[bool]) -> Option<Mer
     apply(b, &gone, c, Some((j, Some(target))))
 }
 
+/// [`reattach`] with bone `j` sliding against `target`: a part hung below nearly empty
+/// bones that emulate a prismatic joint (each turning a little so that together they
+/// translate) becomes one sliding bone.
+pub fn reattach_sliding(b: &Bones, j: usize, target: usize, weak: &[bool]) -> Option<Merge> {
+    let (mut nb, map, gone) = reattach(b, j, target, weak)?;
+    nb.sliding[map[j]] = true;
+    Some((nb, map, gone))
+}
+
 /// Leaf `j` folded into `target` (a bone on another branch that moves with it), with the
 /// bones above j that `weak` marks and that carry no other child: a part split over two
 /// branches of nearly empty bones becomes one bone again. `None` unless j is a leaf below a
@@ -135,6 +144,12 @@ fn apply(
         .map(|&k| parents[k].map(|p| new_index[p]))
         .collect();
     let joints = order.iter().map(|&k| b.joints[k]).collect();
+    // A bone hung in place of a removed sliding one takes over its slide.
+    let slid_away = gone.iter().any(|&g| b.slides(g));
+    let sliding = order
+        .iter()
+        .map(|&k| b.slides(k) || (slid_away && reparent.is_some_and(|(c, _)| c == k)))
+        .collect();
     let mut map: Vec<usize> = (0..n).map(|k| new_index[k]).collect();
     for &g in gone {
         map[g] = new_index[heir];
@@ -143,6 +158,7 @@ fn apply(
         Bones {
             parents: new_parents,
             joints,
+            sliding,
         },
         map,
         gone.to_vec(),

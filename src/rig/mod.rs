@@ -254,17 +254,17 @@ pub fn rig_motion(
         labels.or(derived.as_deref()),
         &o.skeleton,
     );
-    let mut bones = Bones {
-        parents: sk.parents.clone(),
-        joints: (0..sk.joints.len())
+    let mut bones = Bones::new(
+        sk.parents.clone(),
+        (0..sk.joints.len())
             .map(|j| sk.joints.at(j, tpl_train))
             .collect(),
-    };
+    );
     if bones.is_empty() {
-        bones = Bones {
-            parents: vec![None],
-            joints: vec![rest.iter().copied().sum::<DVec3>() / rest.len() as f64],
-        };
+        bones = Bones::new(
+            vec![None],
+            vec![rest.iter().copied().sum::<DVec3>() / rest.len() as f64],
+        );
     }
     let joints_before_merge = bones.len();
     step("skeleton", &mut lap);
@@ -476,6 +476,13 @@ pub fn rig_motion(
                 .flat_map(|p| p.local.iter().map(|q| q.as_quat().normalize().to_array()))
                 .collect(),
             root_translation: full.iter().map(|p| p.tau.as_vec3().to_array()).collect(),
+            slides: if bones.sliding.iter().any(|s| *s) {
+                full.iter()
+                    .flat_map(|p| p.slide.iter().map(|s| s.as_vec3().to_array()))
+                    .collect()
+            } else {
+                Vec::new()
+            },
         },
         rest_points: rest_points.clone(),
         faces: seq.faces.clone(),
@@ -672,9 +679,11 @@ fn merge_rounds(
     for _ in 0..o.merge_rounds.max(1) {
         let mut merged = false;
         // Single merges first; when none is left, a part hung on the wrong branch may move.
+        // Last, a part that slides: the weak chain above it becomes one prismatic joint.
         while let Some((nb, s2)) = search
             .best_merge(&bones, &st)
             .or_else(|| search.reattach(&bones, &st))
+            .or_else(|| search.slide(&bones, &st))
         {
             (bones, st) = (nb, s2);
             merged = true;
@@ -887,6 +896,80 @@ impl MergeSearch<'_> {
     }
 }
 
+impl MergeSearch<'_> {
+    /// Replaces a chain of weak bones above a strong bone by a slide of that bone against
+    /// the bone at the chain's top, when the chain's turns together translate the part (no
+    /// fixed pivot fits, and the part keeps its orientation against the top bone) and the
+    /// refit meets the limit; the best-fitting such move is made. Only tried once no merge
+    /// or reattachment is left, so a part that turns about a misplaced pivot keeps a
+    /// revolute joint.
+    fn slide(&self, bones: &Bones, st: &fit::Fit) -> Option<(Bones, fit::Fit)> {
+        let n = bones.len();
+        let weak = weak_bones(&st.w.support(n));
+        let children = bones.children();
+        let g = world_transforms(bones, &st.poses);
+        let moves: Vec<merge::Merge> = (0..n)
+            .filter(|&j| !weak[j] && !bones.slides(j))
+            .filter_map(|j| {
+                let mut top = bones.parents[j]?;
+                while weak[top] && children[top].len() == 1 {
+                    top = bones.parents[top]?;
+                }
+                // A part that turns about some point of the top bone needs no slide, and one
+                // that turns against it as well is a chain of hinges, not a slide.
+                let (misfit, _) = pivot_misfit(&g, j, top, bones.pivot(j));
+                if misfit.sqrt() < SLIDE_MIN * self.scale {
+                    return None;
+                }
+                let rel: Vec<glam::DQuat> = g.iter().map(|f| f[top].r.inverse() * f[j].r).collect();
+                let mean = math::chordal_mean(rel.iter().copied(), rel[0])?;
+                if rel.iter().any(|q| q.angle_between(mean) > SLIDE_MAX_TURN) {
+                    return None;
+                }
+                // A prismatic joint moves the part along one axis of the top bone: most of
+                // the second moment of the pivot's displacement (in the top's frame) lies on
+                // one line, where a misplaced ball joint sweeps a patch.
+                let c = bones.pivot(j);
+                let m = g.iter().fold(glam::DMat3::ZERO, |m, f| {
+                    let d = f[top].r.inverse() * (f[j].apply(c) - f[top].apply(c));
+                    m + math::outer(d, d)
+                });
+                let (ev, _) = math::sym_eigen3(m);
+                if !(ev[0] >= SLIDE_LINE * (ev[0] + ev[1] + ev[2])) {
+                    return None;
+                }
+                merge::reattach_sliding(bones, j, top, &weak)
+            })
+            .collect();
+        moves
+            .into_iter()
+            .map(|m| {
+                let s2 = carry_over(bones, st, &m);
+                let s3 = self.refit(&m.0, s2, 1);
+                (s3.rmse(&m.0, self.targets), m.0, s3)
+            })
+            .filter(|(e, _, _)| *e <= self.limit)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, b, s)| (b, s))
+    }
+}
+
+/// Smallest distance, as a fraction of the scene scale, by which a part's best fixed pivot
+/// against the bone above its weak chain misses over the frames for the chain to become a
+/// slide (below it the part turns about a point, and a revolute joint fits).
+const SLIDE_MIN: f64 = 0.01;
+
+/// Largest turn (radians) of a part against the bone above its weak chain, from the mean
+/// over the frames, for the chain to become a slide. From known motion the robot arm's
+/// forearm turns up to 0.26 against the bone before its slide (fitting noise of the weak
+/// chain), its hand up to 0.88 against the shoulder across the elbow hinge.
+const SLIDE_MAX_TURN: f64 = 0.35;
+
+/// Smallest share of a sliding part's squared displacement along its main axis. From known
+/// motion: the robot arm's forearm 0.983; CesiumMan's thigh against its pelvis 0.819 (it
+/// turns by up to 0.29 rad, but about a ball joint the weak bones misplace).
+const SLIDE_LINE: f64 = 0.95;
+
 /// Strong bones tried as fold targets per leaf (see [`merge::fold`]).
 const FOLD_TARGETS: usize = 2;
 
@@ -998,17 +1081,7 @@ fn remap_poses(
                     ng[map[k]] = *gk;
                 }
             }
-            let local: Vec<glam::DQuat> = (0..new.len())
-                .map(|j| match new.parents[j] {
-                    Some(pa) => (ng[pa].r.inverse() * ng[j].r).normalize(),
-                    None => ng[j].r,
-                })
-                .collect();
-            let p0 = new.pivot(0);
-            Pose {
-                local,
-                tau: ng[0].t - (p0 - ng[0].r * p0),
-            }
+            fit::pose_from_globals(new, &ng)
         })
         .collect()
 }
@@ -1042,6 +1115,7 @@ pub fn rig_bones(rig: &Rig) -> (Bones, Vec<DVec3>, fit::Weights, Vec<Pose>) {
     let b = Bones {
         parents: rig.skeleton.parents.clone(),
         joints: rig.skeleton.rest.iter().map(|p| v(*p)).collect(),
+        sliding: rig.animation.sliding(),
     };
     let rest = rig.rest_points.iter().map(|p| v(*p)).collect();
     let w = fit::Weights {
@@ -1060,6 +1134,7 @@ pub fn rig_bones(rig: &Rig) -> (Bones, Vec<DVec3>, fit::Weights, Vec<Pose>) {
                 })
                 .collect(),
             tau: v(rig.animation.root_translation[f]),
+            slide: (0..j).map(|k| v(rig.animation.slide(f, k))).collect(),
         })
         .collect();
     (b, rest, w, poses)

@@ -56,6 +56,9 @@ struct Files {
     weights: String,
     rotations: String,
     root_translation: String,
+    /// Per-frame joint slides, only when some joint slides.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    slides: Option<String>,
 }
 
 fn f32_bytes(v: impl Iterator<Item = f32>) -> Vec<u8> {
@@ -141,7 +144,21 @@ impl Rig {
             weights: "weights.f32".into(),
             rotations: "rotations.f32".into(),
             root_translation: "root_translation.f32".into(),
+            slides: (!self.animation.slides.is_empty()).then(|| "slides.f32".into()),
         };
+        match &files.slides {
+            Some(name) => write_atomic(
+                &dir.join(name),
+                &f32_bytes(self.animation.slides.iter().flatten().copied()),
+            )?,
+            // An older rig's slides in this folder would only mislead a reader of the files.
+            None => match std::fs::remove_file(dir.join("slides.f32")) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(IoError::os(dir.join("slides.f32"), e))
+                }
+                _ => {}
+            },
+        }
         write_atomic(
             &dir.join(&files.rest_points),
             &f32_bytes(self.rest_points.iter().flatten().copied()),
@@ -262,6 +279,10 @@ impl Rig {
         let weights = read_f32(dir, &h.files.weights, h.elements * h.k)?;
         let rot = read_f32(dir, &h.files.rotations, h.frames * h.joints * 4)?;
         let tr = read_f32(dir, &h.files.root_translation, h.frames * 3)?;
+        let slides = match &h.files.slides {
+            Some(name) => triples(&read_f32(dir, name, h.frames * h.joints * 3)?),
+            None => Vec::new(),
+        };
         let gaussians = match &h.gaussians {
             Some(name) => Some(crate::io::gaussian_ply::read(&inside(dir, name)?)?),
             None => None,
@@ -285,6 +306,7 @@ impl Rig {
                     .map(|c| [c[0], c[1], c[2], c[3]])
                     .collect(),
                 root_translation: triples(&tr),
+                slides,
             },
             rest_points,
             faces,

@@ -36,14 +36,28 @@ pub fn split(b: &Bones, st: &Fit, j: usize, t: f64) -> Option<(Bones, Fit)> {
         });
         joints.push(b.joints[k]);
     }
-    let nb = Bones { parents, joints };
+    // The upper half keeps the bone's slide; the new lower bone only turns.
+    let mut sliding = b.sliding.clone();
+    sliding.resize(b.len(), false);
+    sliding.insert(j + 1, false);
+    let nb = Bones {
+        parents,
+        joints,
+        sliding,
+    };
     let poses: Vec<Pose> = st
         .poses
         .iter()
         .map(|ps| {
             let mut local = ps.local.clone();
             local.insert(j + 1, DQuat::IDENTITY);
-            Pose { local, tau: ps.tau }
+            let mut slide = ps.slide.clone();
+            slide.insert(j + 1, DVec3::ZERO);
+            Pose {
+                local,
+                tau: ps.tau,
+                slide,
+            }
         })
         .collect();
     let mut w = st.w.clone();
@@ -84,10 +98,10 @@ mod tests {
     #[test]
     fn a_split_keeps_every_skinned_position_and_the_hierarchy_order() {
         // Root -> a -> b along x; bone 1 (root -> a) gets split halfway.
-        let b = Bones {
-            parents: vec![None, Some(0), Some(1)],
-            joints: vec![DVec3::ZERO, DVec3::X, DVec3::X * 2.0],
-        };
+        let b = Bones::new(
+            vec![None, Some(0), Some(1)],
+            vec![DVec3::ZERO, DVec3::X, DVec3::X * 2.0],
+        );
         let rest: Vec<DVec3> = (0..20)
             .map(|i| DVec3::new(i as f64 * 0.1, 0.05, 0.0))
             .collect();
@@ -96,14 +110,14 @@ mod tests {
             bone: rest.iter().map(|u| if u.x < 1.0 { 1 } else { 2 }).collect(),
             w: vec![1.0; rest.len()],
         };
-        let pose = Pose {
-            local: vec![
+        let pose = Pose::new(
+            vec![
                 DQuat::from_rotation_z(0.3),
                 DQuat::from_rotation_z(0.7),
                 DQuat::from_rotation_y(-0.4),
             ],
-            tau: DVec3::new(0.1, 0.2, 0.3),
-        };
+            DVec3::new(0.1, 0.2, 0.3),
+        );
         let st = Fit {
             w,
             poses: vec![pose],

@@ -27,7 +27,7 @@ pub fn tube(
             }
         }
     }
-    (Bones { parents, joints }, pts, bone)
+    (Bones::new(parents, joints), pts, bone)
 }
 
 /// Rigidly skinned frames (each point follows its bone) under the given poses.
@@ -52,15 +52,15 @@ pub fn bending_poses(j: usize, frames: usize, amp: f64) -> Vec<Pose> {
     (0..frames)
         .map(|t| {
             let s = t as f64 / frames.max(1) as f64 * std::f64::consts::TAU;
-            Pose {
-                local: (0..j)
+            Pose::new(
+                (0..j)
                     .map(|b| {
                         let axis = DVec3::new(0.3 * (b as f64).sin(), 0.2, 1.0).normalize();
                         DQuat::from_axis_angle(axis, amp * (s + b as f64 * 0.7).sin())
                     })
                     .collect(),
-                tau: DVec3::new(0.1 * s.sin(), 0.05 * s, 0.0),
-            }
+                DVec3::new(0.1 * s.sin(), 0.05 * s, 0.0),
+            )
         })
         .collect()
 }
@@ -139,10 +139,10 @@ fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
         DVec3::new(1.0, 1.0, 0.0),
         DVec3::new(1.0, 2.0, 0.3),
     ];
-    let b = Bones {
-        parents: vec![None, Some(0), Some(1), Some(1), Some(3)],
-        joints: joints.iter().map(|j| *j + off).collect(),
-    };
+    let b = Bones::new(
+        vec![None, Some(0), Some(1), Some(1), Some(3)],
+        joints.iter().map(|j| *j + off).collect(),
+    );
     let pts: Vec<DVec3> = (0..400)
         .map(|i| {
             let t = i as f64 * 0.618_034;
@@ -267,10 +267,10 @@ fn block_steps_and_errors_from_pair_moments_equal_the_element_by_element_sums() 
         DVec3::new(0.0, 0.4, 0.0),
         DVec3::new(1.2, 0.4, 0.2),
     ];
-    let b = Bones {
-        parents: vec![None, Some(0), Some(1), Some(1), None, Some(4)],
-        joints: joints.iter().map(|j| *j + off).collect(),
-    };
+    let b = Bones::new(
+        vec![None, Some(0), Some(1), Some(1), None, Some(4)],
+        joints.iter().map(|j| *j + off).collect(),
+    );
     let pts: Vec<DVec3> = (0..300)
         .map(|i| {
             let t = i as f64 * 0.618_034;
@@ -344,13 +344,15 @@ fn static_capture_gives_one_root() {
 #[test]
 fn rigid_body_gives_one_joint_and_exact_motion() {
     let poses: Vec<Pose> = (0..10)
-        .map(|t| Pose {
-            local: vec![
-                DQuat::from_axis_angle(DVec3::Y, t as f64 * 0.35),
-                DQuat::IDENTITY,
-                DQuat::IDENTITY,
-            ],
-            tau: DVec3::new(t as f64 * 0.1, 0.0, 0.0),
+        .map(|t| {
+            Pose::new(
+                vec![
+                    DQuat::from_axis_angle(DVec3::Y, t as f64 * 0.35),
+                    DQuat::IDENTITY,
+                    DQuat::IDENTITY,
+                ],
+                DVec3::new(t as f64 * 0.1, 0.0, 0.0),
+            )
         })
         .collect();
     let (_, seq) = tube_sequence(&poses);
@@ -495,13 +497,15 @@ fn two_disconnected_objects_are_both_fitted() {
     let poses = bending_poses(b.len(), 16, 0.7);
     let a = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
     let spin: Vec<Pose> = (0..16)
-        .map(|t| Pose {
-            local: vec![
-                DQuat::from_axis_angle(DVec3::X, t as f64 * 0.2),
-                DQuat::IDENTITY,
-                DQuat::IDENTITY,
-            ],
-            tau: DVec3::new(0.0, 3.0, 0.0),
+        .map(|t| {
+            Pose::new(
+                vec![
+                    DQuat::from_axis_angle(DVec3::X, t as f64 * 0.2),
+                    DQuat::IDENTITY,
+                    DQuat::IDENTITY,
+                ],
+                DVec3::new(0.0, 3.0, 0.0),
+            )
         })
         .collect();
     let c = skin_rigid(&b, &pts, &bone, &spin, 1.0 / 24.0);
@@ -530,13 +534,15 @@ fn half_turns_and_sign_flips_over_a_sequence_are_fitted() {
     // The tip turns by up to 180 degrees about its pivot, the whole tube by a further
     // half turn every other frame: consecutive frames are q/-q ambiguous and half turns.
     let poses: Vec<Pose> = (0..12)
-        .map(|t| Pose {
-            local: vec![
-                DQuat::from_axis_angle(DVec3::Z, std::f64::consts::PI * (t % 2) as f64),
-                DQuat::IDENTITY,
-                DQuat::from_axis_angle(DVec3::Y, std::f64::consts::PI * t as f64 / 11.0),
-            ],
-            tau: DVec3::ZERO,
+        .map(|t| {
+            Pose::new(
+                vec![
+                    DQuat::from_axis_angle(DVec3::Z, std::f64::consts::PI * (t % 2) as f64),
+                    DQuat::IDENTITY,
+                    DQuat::from_axis_angle(DVec3::Y, std::f64::consts::PI * t as f64 / 11.0),
+                ],
+                DVec3::ZERO,
+            )
         })
         .collect();
     let (_, seq) = tube_sequence(&poses);
@@ -566,10 +572,7 @@ fn parts_without_relative_motion_are_merged_not_split() {
         .map(|t| {
             let mut local = vec![DQuat::IDENTITY; b.len()];
             local[3] = DQuat::from_axis_angle(DVec3::Z, 0.9 * (t as f64 * 0.4).sin());
-            Pose {
-                local,
-                tau: DVec3::new(0.02 * t as f64, 0.0, 0.0),
-            }
+            Pose::new(local, DVec3::new(0.02 * t as f64, 0.0, 0.0))
         })
         .collect();
     let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
@@ -775,13 +778,15 @@ fn hard_weights(bone: &[usize]) -> fit::Weights {
 fn hinge_frames(amp: f64) -> (Bones, Vec<DVec3>, Vec<usize>, Sequence) {
     let (b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
     let poses: Vec<Pose> = (0..16)
-        .map(|t| Pose {
-            local: vec![
-                DQuat::from_axis_angle(DVec3::Y, 0.05 * t as f64),
-                DQuat::IDENTITY,
-                DQuat::from_rotation_z(amp * (t as f64 * 0.6).sin()),
-            ],
-            tau: DVec3::new(0.02 * t as f64, 0.0, 0.0),
+        .map(|t| {
+            Pose::new(
+                vec![
+                    DQuat::from_axis_angle(DVec3::Y, 0.05 * t as f64),
+                    DQuat::IDENTITY,
+                    DQuat::from_rotation_z(amp * (t as f64 * 0.6).sin()),
+                ],
+                DVec3::new(0.02 * t as f64, 0.0, 0.0),
+            )
         })
         .collect();
     let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
@@ -888,15 +893,15 @@ fn free_twists_of_a_bare_bone_are_fixed_without_moving_anything() {
 #[test]
 fn a_leaf_may_merge_into_its_sibling() {
     // Two leaves pivoting at joint 1: merging one into the other keeps their shared pivot.
-    let b = Bones {
-        parents: vec![None, Some(0), Some(1), Some(1)],
-        joints: vec![
+    let b = Bones::new(
+        vec![None, Some(0), Some(1), Some(1)],
+        vec![
             DVec3::ZERO,
             DVec3::X,
             DVec3::new(2.0, 0.1, 0.0),
             DVec3::new(2.0, -0.1, 0.0),
         ],
-    };
+    );
     let merges = super::merge::merges_at(&b, 2);
     assert_eq!(merges.len(), 2, "into the parent and into the sibling");
     let (nb, map, gone) = merges
@@ -956,10 +961,7 @@ fn a_missed_hinge_is_found_by_splitting_the_bone() {
     // The tube bends at x = 1, but the skeleton has one straight bone from 0 to 2.4: the
     // split puts a joint halfway (1.2) and the pivot refinement moves it onto the hinge.
     let (_, pts, _, seq) = hinge_frames(0.9);
-    let b = Bones {
-        parents: vec![None, Some(0)],
-        joints: vec![DVec3::ZERO, DVec3::X * 2.4],
-    };
+    let b = Bones::new(vec![None, Some(0)], vec![DVec3::ZERO, DVec3::X * 2.4]);
     let targets = frames_of(&seq);
     let o = super::RigOptions {
         split_rounds: 1,
@@ -1017,22 +1019,22 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
     let poses: Vec<Pose> = (0..12)
         .map(|f| {
             let s = f as f64 / 12.0 * std::f64::consts::TAU;
-            Pose {
-                local: vec![
+            Pose::new(
+                vec![
                     DQuat::from_rotation_y(0.2 * s.sin()),
                     DQuat::IDENTITY,
                     DQuat::from_rotation_z(0.8 * s.sin()),
                 ],
-                tau: DVec3::new(0.1 * s.cos(), 0.0, 0.0),
-            }
+                DVec3::new(0.1 * s.cos(), 0.0, 0.0),
+            )
         })
         .collect();
     let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
     let frames = frames_of(&seq);
-    let cand = Bones {
-        parents: vec![None, Some(0), Some(1), Some(2)],
-        joints: [0.0, 0.9, 1.1, 2.0].map(|x| DVec3::X * x).to_vec(),
-    };
+    let cand = Bones::new(
+        vec![None, Some(0), Some(1), Some(2)],
+        [0.0, 0.9, 1.1, 2.0].map(|x| DVec3::X * x).to_vec(),
+    );
     let diag = 2.0;
     let o = super::RigOptions::default();
     let st = fit::fit(&cand, &pts, &frames, &o.fit, diag);
@@ -1071,10 +1073,10 @@ fn a_merge_that_needs_a_moved_pivot_is_made_after_refining_the_pivots() {
 fn a_part_split_over_two_weak_branches_folds_into_one_bone() {
     // 0 -> 1 -> 2 -> 3 and 1 -> 4 -> 5, with 1, 2 and 4 weak (the scaled two-part tube ended
     // so: its second part on bones 3 and 5). Folding 3 into 5 removes 3 and 2, not 1.
-    let b = Bones {
-        parents: vec![None, Some(0), Some(1), Some(2), Some(1), Some(4)],
-        joints: (0..6).map(|i| DVec3::X * i as f64).collect(),
-    };
+    let b = Bones::new(
+        vec![None, Some(0), Some(1), Some(2), Some(1), Some(4)],
+        (0..6).map(|i| DVec3::X * i as f64).collect(),
+    );
     let weak = [false, true, true, false, true, false];
     let (nb, map, mut gone) = super::merge::fold(&b, 3, 5, &weak).expect("a fold");
     gone.sort_unstable();
@@ -1105,10 +1107,10 @@ fn hardened_weights_put_each_element_wholly_on_its_dominant_bone() {
 #[test]
 fn a_reattachment_moves_a_bone_up_and_drops_the_weak_chain_above_it() {
     // 0 -> 1 -> 2 -> 3 -> 4 with 2 and 3 weak: bone 4 goes to 0, 2 and 3 go, 1 stays.
-    let b = Bones {
-        parents: vec![None, Some(0), Some(1), Some(2), Some(3)],
-        joints: (0..5).map(|i| DVec3::X * i as f64).collect(),
-    };
+    let b = Bones::new(
+        vec![None, Some(0), Some(1), Some(2), Some(3)],
+        (0..5).map(|i| DVec3::X * i as f64).collect(),
+    );
     let weak = [false, false, true, true, false];
     let (nb, map, mut gone) = super::merge::reattach(&b, 4, 0, &weak).expect("a reattachment");
     gone.sort_unstable();
@@ -1158,10 +1160,10 @@ fn a_part_hung_on_the_wrong_branch_is_reattached_where_it_turns() {
     // origin. The candidate skeleton hangs the leg below the arm's tip through two bones
     // with no elements, which let the leg's pivot follow it; no merge of single bones can
     // remove them (each leaves the leg turning about a point on the arm's branch).
-    let gt = Bones {
-        parents: vec![None, Some(0), Some(0)],
-        joints: vec![DVec3::ZERO, DVec3::X, -DVec3::Y],
-    };
+    let gt = Bones::new(
+        vec![None, Some(0), Some(0)],
+        vec![DVec3::ZERO, DVec3::X, -DVec3::Y],
+    );
     let mut pts = Vec::new();
     let mut bone = Vec::new();
     for (a, b, c) in (0..27).map(|i| (i % 3, (i / 3) % 3, i / 9)) {
@@ -1179,28 +1181,28 @@ fn a_part_hung_on_the_wrong_branch_is_reattached_where_it_turns() {
     let poses: Vec<Pose> = (0..16)
         .map(|f| {
             let s = f as f64 / 16.0 * std::f64::consts::TAU;
-            Pose {
-                local: vec![
+            Pose::new(
+                vec![
                     DQuat::from_rotation_y(0.1 * s.sin()),
                     DQuat::from_rotation_z(0.8 * s.sin()),
                     DQuat::from_rotation_x(0.6 * (s + 1.0).sin()),
                 ],
-                tau: DVec3::new(0.05 * s.cos(), 0.0, 0.0),
-            }
+                DVec3::new(0.05 * s.cos(), 0.0, 0.0),
+            )
         })
         .collect();
     let seq = skin_rigid(&gt, &pts, &bone, &poses, 1.0 / 24.0);
     let frames = frames_of(&seq);
-    let cand = Bones {
-        parents: vec![None, Some(0), Some(1), Some(2), Some(3)],
-        joints: vec![
+    let cand = Bones::new(
+        vec![None, Some(0), Some(1), Some(2), Some(3)],
+        vec![
             DVec3::ZERO,
             DVec3::X,
             DVec3::new(0.6, -0.5, 0.0),
             DVec3::new(0.05, -0.15, 0.0),
             -DVec3::Y,
         ],
-    };
+    );
     let diag = 2.0;
     let o = super::RigOptions::default();
     // The candidate fit: each part on its own bone, the poses fitted through the chain.
@@ -1235,9 +1237,11 @@ fn the_structure_search_sees_every_other_frame_and_gives_back_all_of_them() {
             w: vec![1.0],
         },
         poses: (0..frames)
-            .map(|f| Pose {
-                local: vec![DQuat::from_rotation_z(0.05 * f as f64)],
-                tau: DVec3::X * f as f64,
+            .map(|f| {
+                Pose::new(
+                    vec![DQuat::from_rotation_z(0.05 * f as f64)],
+                    DVec3::X * f as f64,
+                )
             })
             .collect(),
         rest: vec![DVec3::ZERO],
@@ -1331,4 +1335,75 @@ fn a_stronger_pose_prior_once_the_skeleton_is_fixed_calms_noisy_keys() {
     assert!(jc < 0.7 * jb, "key jitter {jb} -> {jc} rad");
     let (eb, ec) = (base.metrics.rmse_pct, calm.metrics.rmse_pct);
     assert!(ec < 1.1 * eb, "rmse {eb} -> {ec} %");
+}
+
+/// A two-bone tube whose outer bone telescopes along the tube (and turns a little) while the
+/// inner one swings: the known skeleton (bone 2 sliding) and its poses.
+fn telescope(frames: usize) -> (Bones, Vec<DVec3>, Vec<usize>, Vec<Pose>) {
+    let (mut b, pts, bone) = tube(2, 1.0, 0.15, 8, 12);
+    b.sliding[2] = true;
+    let poses = (0..frames)
+        .map(|t| {
+            let s = t as f64 / frames as f64 * std::f64::consts::TAU;
+            let mut p = Pose::new(
+                vec![
+                    DQuat::from_rotation_z(0.6 * s.sin()),
+                    DQuat::from_rotation_y(0.3 * s.cos()),
+                    DQuat::from_rotation_x(0.05 * s.sin()),
+                ],
+                DVec3::new(0.1 * s.sin(), 0.0, 0.0),
+            );
+            p.slide[2] = DVec3::X * (0.4 * (1.0 - s.cos()));
+            p
+        })
+        .collect();
+    (b, pts, bone, poses)
+}
+
+#[test]
+fn a_sliding_bone_round_trips_through_world_transforms_and_is_fitted() {
+    let (b, pts, bone, poses) = telescope(16);
+    for p in &poses {
+        let back = fit::pose_from_globals(&b, &globals(&b, p));
+        for (x, y) in back.slide.iter().zip(&p.slide) {
+            assert!((*x - *y).length() < 1e-12, "{x} vs {y}");
+        }
+        assert!(back.local.iter().zip(&p.local).all(|(x, y)| x.angle_between(*y) < 1e-6));
+    }
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let slid = fit::fit(&b, &pts, &frames_of(&seq), &FitOptions::default(), 2.0);
+    let e = slid.rmse(&b, &frames_of(&seq));
+    // The same bones that may only turn cannot follow the slide.
+    let turning = Bones::new(b.parents.clone(), b.joints.clone());
+    let e_turn = fit::fit(&turning, &pts, &frames_of(&seq), &FitOptions::default(), 2.0)
+        .rmse(&turning, &frames_of(&seq));
+    eprintln!("telescope rmse sliding {e}, turning only {e_turn}");
+    // Soft weights near the junction, which the slide pulls apart, hold it above float
+    // precision (3.2e-4 of a 2-long tube).
+    assert!(e < 1e-3, "rmse {e}");
+    assert!(e_turn > 100.0 * e, "turning only {e_turn} vs {e}");
+}
+
+#[test]
+fn a_telescoping_part_gets_one_sliding_joint_that_saves_loads_and_exports() {
+    let (b, pts, bone, poses) = telescope(24);
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let r = super::rig_motion(&seq, None, None, None, &super::RigOptions::default()).unwrap();
+    let sliding = r.rig.animation.sliding();
+    eprintln!(
+        "telescope rig: parents {:?}, sliding {sliding:?}, rmse {} %, held-out {:?} %",
+        r.rig.skeleton.parents, r.metrics.rmse_pct, r.metrics.rmse_heldout_pct
+    );
+    assert_eq!(sliding.iter().filter(|s| **s).count(), 1, "{sliding:?}");
+    assert!(r.rig.skeleton.len() <= 3, "joints {}", r.rig.skeleton.len());
+    assert!(r.metrics.rmse_pct < 0.1, "rmse {}", r.metrics.rmse_pct);
+    let dir = std::env::temp_dir().join(format!("riggs-slide-{}", std::process::id()));
+    r.rig.save(&dir).unwrap();
+    assert_eq!(super::Rig::load(&dir).unwrap(), r.rig);
+    std::fs::write(dir.join("slides.f32"), [0u8; 8]).unwrap();
+    let e = super::Rig::load(&dir).unwrap_err().to_string();
+    assert!(e.contains("slides.f32") && e.contains("bytes"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+    // The exported clip moves the elements as the rig does.
+    assert!(super::rig_rmse(&r.rig, &seq).unwrap() < 1e-3 * 2.0);
 }

@@ -12,6 +12,9 @@ pub struct Animation {
     pub rotations: Vec<[f32; 4]>,
     /// Root translation per frame.
     pub root_translation: Vec<[f32; 3]>,
+    /// slides[t * joints + j]: translation of joint j in its parent's frame at frame t, after
+    /// its rotation (a prismatic joint); empty when no joint slides.
+    pub slides: Vec<[f32; 3]>,
 }
 
 impl Animation {
@@ -23,13 +26,44 @@ impl Animation {
     pub fn frame(&self, t: usize) -> &[[f32; 4]] {
         &self.rotations[t * self.joints..(t + 1) * self.joints]
     }
-    /// Checks sizes, time order and that rotations are unit quaternions.
+    /// Joints that slide in some frame.
+    pub fn sliding(&self) -> Vec<bool> {
+        let mut s = vec![false; self.joints];
+        for (k, x) in self.slides.iter().enumerate() {
+            if *x != [0.0; 3] {
+                s[k % self.joints] = true;
+            }
+        }
+        s
+    }
+    /// Slide of joint j at frame t (zero when none is stored).
+    pub fn slide(&self, t: usize, j: usize) -> [f32; 3] {
+        self.slides
+            .get(t * self.joints + j)
+            .copied()
+            .unwrap_or([0.0; 3])
+    }
+    /// Checks sizes, time order, finite slides and that rotations are unit quaternions.
     pub fn validate(&self) -> Result<(), SceneError> {
         let t = self.times.len();
-        if self.rotations.len() != t * self.joints || self.root_translation.len() != t {
+        if self.rotations.len() != t * self.joints
+            || self.root_translation.len() != t
+            || !(self.slides.is_empty() || self.slides.len() == t * self.joints)
+        {
             return Err(SceneError::Invalid(
                 "animation arrays are not frames x joints".into(),
             ));
+        }
+        if let Some(k) = self
+            .slides
+            .iter()
+            .position(|x| x.iter().any(|v| !v.is_finite()))
+        {
+            return Err(SceneError::Invalid(format!(
+                "slide of joint {} at frame {} is NaN or infinite",
+                k % self.joints,
+                k / self.joints
+            )));
         }
         if self.times.windows(2).any(|w| !(w[1] > w[0])) {
             return Err(SceneError::Invalid(
