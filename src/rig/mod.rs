@@ -912,8 +912,17 @@ impl MergeSearch<'_> {
             .filter(|&j| !weak[j] && !bones.slides(j))
             .filter_map(|j| {
                 let mut top = bones.parents[j]?;
+                let mut chain = 0;
                 while weak[top] && children[top].len() == 1 {
                     top = bones.parents[top]?;
+                    chain += 1;
+                }
+                // A slide has the three degrees of freedom per frame of one bone's turn: it
+                // models less only in place of two weak bones or more (the default video
+                // quadruped's one weak hip bone became a slide of 0.18 of the diagonal for
+                // the same error).
+                if chain < 2 {
+                    return None;
                 }
                 // A part that turns about some point of the top bone needs no slide, and one
                 // that turns against it as well is a chain of hinges, not a slide.
