@@ -550,6 +550,13 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// The sliding bones, in order: their translations follow the root's in a parameter step.
+    fn sliding_bones(&self) -> Vec<usize> {
+        (0..self.bones.len())
+            .filter(|&j| self.bones.slides(j))
+            .collect()
+    }
+
     /// True when bone k is in bone j's subtree.
     fn below(&self, j: usize, k: usize) -> bool {
         self.tin[j] <= self.tin[k] && self.tin[k] < self.tout[j]
@@ -804,8 +811,9 @@ impl<'a> Problem<'a> {
     }
 
     /// Normal equations of the joint problem at g: unknowns are a world-frame rotation
-    /// vector per bone (applied about its current pivot to its whole subtree) and the root
-    /// translation. Returns (J^T J, J^T e) with e = prediction - target.
+    /// vector per bone (applied about its current pivot to its whole subtree), the root
+    /// translation, and a world-frame translation of each sliding bone's subtree. Returns
+    /// (J^T J, J^T e) with e = prediction - target.
     pub fn normal_equations(&self, target: &[[f32; 3]], g: &[Rigid]) -> (Vec<f64>, Vec<f64>) {
         self.normal_equations_of(&self.frame_moments(target), g)
     }
@@ -820,7 +828,8 @@ impl<'a> Problem<'a> {
     fn normal_equations_of(&self, fm: &FrameMoments, g: &[Rigid]) -> (Vec<f64>, Vec<f64>) {
         let b = self.bones;
         let nb = b.len();
-        let np = 3 * nb + 3;
+        let slid = self.sliding_bones();
+        let np = 3 * nb + 3 + 3 * slid.len();
         let ot = 3 * nb;
         let pivots: Vec<DVec3> = (0..nb).map(|j| g[j].apply(b.pivot(j))).collect();
         // Moments are taken about the targets' centroid, so that x x^T does not swamp the
@@ -888,7 +897,7 @@ impl<'a> Problem<'a> {
             for r in 0..3 {
                 jte[3 * a + r] = ga[r];
             }
-            add_translation_block(&mut jtj, np, a, bmom.x - pa * bmom.w);
+            add_translation_block(&mut jtj, np, a, ot, bmom.x - pa * bmom.w);
             for bb in a..nb {
                 let pb = pivots[bb] - o;
                 let m = &full[a * nb + bb];
@@ -911,11 +920,35 @@ impl<'a> Problem<'a> {
                 }
             }
         }
+        // A slide t of bone j moves each element by s t, s its weight on j's subtree: with
+        // the root translation sum s (its weight total), with slide k sum s s_k, with bone
+        // a's rotation skew(sum s y_a); J^T e is sum s (prediction - target), the subtree's
+        // `we`.
+        for (k, &j) in slid.iter().enumerate() {
+            let os = ot + 3 + 3 * k;
+            let e = bones_m[j].we;
+            for r in 0..3 {
+                jte[os + r] = e[r];
+                jtj[(os + r) * np + ot + r] = bones_m[j].w;
+                jtj[(ot + r) * np + os + r] = bones_m[j].w;
+            }
+            for (k2, &j2) in slid.iter().enumerate() {
+                let w = full[j * nb + j2].w;
+                for r in 0..3 {
+                    jtj[(os + r) * np + ot + 3 + 3 * k2 + r] = w;
+                }
+            }
+            for a in 0..nb {
+                let m = &full[a * nb + j];
+                add_translation_block(&mut jtj, np, a, os, m.s - (pivots[a] - o) * m.w);
+            }
+        }
         (jtj, jte)
     }
 
-    /// Applies a parameter step (rotation vectors per bone about their pivots, then the
-    /// root translation), leaves first so every pivot is taken before it moves.
+    /// Applies a parameter step (rotation vectors per bone about their pivots, leaves first so
+    /// every pivot is taken before it moves; then the root translation, then a translation
+    /// of each sliding bone's subtree, in [`Self::normal_equations`]' order).
     pub fn apply_step(&self, g: &mut [Rigid], step: &[f64]) {
         let b = self.bones;
         let nb = b.len();
@@ -928,6 +961,13 @@ impl<'a> Problem<'a> {
             let m = Rigid::about(DQuat::from_scaled_axis(om), c);
             for &k in &self.sub_bones[a] {
                 g[k] = m.mul(&g[k]);
+            }
+        }
+        for (k, &j) in self.sliding_bones().iter().enumerate() {
+            let o = 3 * nb + 3 + 3 * k;
+            let t = DVec3::new(step[o], step[o + 1], step[o + 2]);
+            for &s in &self.sub_bones[j] {
+                g[s].t += t;
             }
         }
         let t = DVec3::new(step[3 * nb], step[3 * nb + 1], step[3 * nb + 2]);
@@ -972,7 +1012,7 @@ impl<'a> Problem<'a> {
             return;
         }
         let nb = self.bones.len();
-        let np = 3 * nb + 3;
+        let np = 3 * nb + 3 + 3 * self.sliding_bones().len();
         let use_prior = smooth > 0.0 && prior_local.len() == nb;
         let mut mu = vec![0.0; nb];
         let prior_cost = |g: &[Rigid], mu: &[f64]| -> f64 {
@@ -1096,9 +1136,9 @@ impl BoneMoments {
     }
 }
 
-/// Adds J_a^T J_t = [y_a]x and its transpose (the root translation's block column and row).
-fn add_translation_block(jtj: &mut [f64], np: usize, a: usize, ya: DVec3) {
-    let ot = np - 3;
+/// Adds J_a^T J_t = [y_a]x and its transpose (the block column and row of a translation
+/// whose parameters start at `ot`).
+fn add_translation_block(jtj: &mut [f64], np: usize, a: usize, ot: usize, ya: DVec3) {
     let sk = skew(ya);
     for r in 0..3 {
         for cc in 0..3 {

@@ -84,10 +84,11 @@ fn two_bone_tube_is_fitted_to_float_precision() {
 fn stepped(
     pb: &fit::Problem,
     g: &[super::math::Rigid],
+    np: usize,
     p: usize,
     h: f64,
 ) -> (Vec<super::math::Rigid>, Vec<super::math::Rigid>) {
-    let mut step = vec![0.0; 3 * g.len() + 3];
+    let mut step = vec![0.0; np];
     let mut out = [g.to_vec(), g.to_vec()];
     for (sign, gs) in [1.0, -1.0].into_iter().zip(out.iter_mut()) {
         step[p] = sign * h;
@@ -116,7 +117,7 @@ fn gauss_newton_gradient_matches_finite_differences() {
     let np = jte.len();
     let h = 1e-6;
     for p in 0..np {
-        let (gp, gm) = stepped(&pb, &g, p, h);
+        let (gp, gm) = stepped(&pb, &g, np, p, h);
         let fd = (sse(&gp) - sse(&gm)) / (2.0 * h) * 0.5;
         assert!(
             (fd - jte[p]).abs() < 1e-5 * (1.0 + fd.abs()),
@@ -128,6 +129,18 @@ fn gauss_newton_gradient_matches_finite_differences() {
 
 #[test]
 fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
+    normal_equations_match_finite_differences(&[]);
+}
+
+#[test]
+fn normal_equations_match_finite_differences_with_sliding_bones() {
+    // The arm's tip and the branch's end slide: their subtrees' translations are unknowns too.
+    normal_equations_match_finite_differences(&[2, 4]);
+}
+
+/// The normal equations of a frame against a finite-difference Jacobian on a branching tree
+/// whose bones `sliding` also translate.
+fn normal_equations_match_finite_differences(sliding: &[usize]) {
     // A root with a two-bone arm and a branch off its middle, far from the origin, with
     // soft weights: elements near the fork are influenced by bones below their common
     // ancestor (the element-by-element part), the rest only through subtree moments.
@@ -139,10 +152,13 @@ fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
         DVec3::new(1.0, 1.0, 0.0),
         DVec3::new(1.0, 2.0, 0.3),
     ];
-    let b = Bones::new(
+    let mut b = Bones::new(
         vec![None, Some(0), Some(1), Some(1), Some(3)],
         joints.iter().map(|j| *j + off).collect(),
     );
+    for &j in sliding {
+        b.sliding[j] = true;
+    }
     let pts: Vec<DVec3> = (0..400)
         .map(|i| {
             let t = i as f64 * 0.618_034;
@@ -154,8 +170,14 @@ fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
     let cand = fit::candidates(&b, &pts, 4);
     let w = fit::rbf_weights(&cand, 3);
     let pb = fit::Problem::new(&b, &pts, &w);
-    let g = globals(&b, &bending_poses(b.len(), 4, 0.5)[1]);
-    let moved = globals(&b, &bending_poses(b.len(), 4, 0.5)[2]);
+    let posed = |f: usize| {
+        let mut p = bending_poses(b.len(), 4, 0.5)[f].clone();
+        for &j in sliding {
+            p.slide[j] = DVec3::new(0.2, -0.1 * f as f64, 0.05 * j as f64);
+        }
+        globals(&b, &p)
+    };
+    let (g, moved) = (posed(1), posed(2));
     let target: Vec<[f32; 3]> = (0..pts.len())
         .map(|i| w.skin(i, pts[i], &moved).as_vec3().to_array())
         .collect();
@@ -166,10 +188,11 @@ fn normal_equations_match_a_finite_difference_jacobian_on_a_branching_tree() {
     };
     let (jtj, jte) = pb.normal_equations(&target, &g);
     let np = jte.len();
+    assert_eq!(np, 3 * b.len() + 3 + 3 * sliding.len());
     let h = 1e-6;
     let cols: Vec<Vec<DVec3>> = (0..np)
         .map(|p| {
-            let (gp, gm) = stepped(&pb, &g, p, h);
+            let (gp, gm) = stepped(&pb, &g, np, p, h);
             residuals(&gp)
                 .iter()
                 .zip(residuals(&gm))
@@ -1361,26 +1384,36 @@ fn telescope(frames: usize) -> (Bones, Vec<DVec3>, Vec<usize>, Vec<Pose>) {
 }
 
 #[test]
-fn a_sliding_bone_round_trips_through_world_transforms_and_is_fitted() {
+fn a_sliding_bone_round_trips_through_world_transforms_and_is_fitted_closely() {
     let (b, pts, bone, poses) = telescope(16);
     for p in &poses {
         let back = fit::pose_from_globals(&b, &globals(&b, p));
         for (x, y) in back.slide.iter().zip(&p.slide) {
             assert!((*x - *y).length() < 1e-12, "{x} vs {y}");
         }
-        assert!(back.local.iter().zip(&p.local).all(|(x, y)| x.angle_between(*y) < 1e-6));
+        assert!(back
+            .local
+            .iter()
+            .zip(&p.local)
+            .all(|(x, y)| x.angle_between(*y) < 1e-6));
     }
     let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
     let slid = fit::fit(&b, &pts, &frames_of(&seq), &FitOptions::default(), 2.0);
     let e = slid.rmse(&b, &frames_of(&seq));
     // The same bones that may only turn cannot follow the slide.
     let turning = Bones::new(b.parents.clone(), b.joints.clone());
-    let e_turn = fit::fit(&turning, &pts, &frames_of(&seq), &FitOptions::default(), 2.0)
-        .rmse(&turning, &frames_of(&seq));
+    let e_turn = fit::fit(
+        &turning,
+        &pts,
+        &frames_of(&seq),
+        &FitOptions::default(),
+        2.0,
+    )
+    .rmse(&turning, &frames_of(&seq));
     eprintln!("telescope rmse sliding {e}, turning only {e_turn}");
-    // Soft weights near the junction, which the slide pulls apart, hold it above float
-    // precision (3.2e-4 of a 2-long tube).
-    assert!(e < 1e-3, "rmse {e}");
+    // 2.2e-5 of a 2-long tube (3.2e-4 while Levenberg-Marquardt left the slides to the block
+    // sweeps).
+    assert!(e < 1e-4, "rmse {e}");
     assert!(e_turn > 100.0 * e, "turning only {e_turn} vs {e}");
 }
 
@@ -1396,7 +1429,7 @@ fn a_telescoping_part_gets_one_sliding_joint_that_saves_loads_and_exports() {
     );
     assert_eq!(sliding.iter().filter(|s| **s).count(), 1, "{sliding:?}");
     assert!(r.rig.skeleton.len() <= 3, "joints {}", r.rig.skeleton.len());
-    assert!(r.metrics.rmse_pct < 0.1, "rmse {}", r.metrics.rmse_pct);
+    assert!(r.metrics.rmse_pct < 0.01, "rmse {}", r.metrics.rmse_pct);
     let dir = std::env::temp_dir().join(format!("riggs-slide-{}", std::process::id()));
     r.rig.save(&dir).unwrap();
     assert_eq!(super::Rig::load(&dir).unwrap(), r.rig);
