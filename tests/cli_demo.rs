@@ -59,6 +59,8 @@ fn demo_writes_a_rigged_asset_and_pictures() {
     assert_eq!(rig["kind"], "rig");
     assert_eq!(rig["joints"], m["joints"]);
     assert_eq!(rig["frames"], gt["ground_truth"]["frames"]);
+    // A jumping jack has no telescoping part.
+    assert_eq!(rig["sliding_joints"], 0);
     std::fs::remove_dir_all(&d).unwrap();
 }
 

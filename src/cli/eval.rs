@@ -41,6 +41,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
     };
     m.joints = rig.skeleton.len();
+    m.sliding_joints = rig.animation.sliding().iter().filter(|s| **s).count();
     if let Some(g) = &a.gt {
         let motion = load_motion(
             g,

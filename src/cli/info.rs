@@ -140,6 +140,7 @@ fn describe(p: &Path) -> anyhow::Result<Value> {
         let t = &r.animation.times;
         return Ok(
             json!({"kind": "rig", "joints": r.skeleton.len(), "max_depth": r.skeleton.max_depth(),
+                  "sliding_joints": r.animation.sliding().iter().filter(|s| **s).count(),
                   "elements": r.rest_points.len(), "triangles": r.faces.len(), "gaussians": r.gaussians.is_some(),
                   "influences": r.weights.k, "frames": t.len(), "rest_frame": r.rest_frame,
                   "seconds": t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0)}),

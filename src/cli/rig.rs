@@ -132,11 +132,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("{json}");
     } else {
         println!(
-            "{}: {} elements x {} frames -> {} joints (from {}), RMSE {:.4} % of the diagonal (held-out {}), {:.2} s; rig in {}",
+            "{}: {} elements x {} frames -> {} joints ({}from {}), RMSE {:.4} % of the diagonal (held-out {}), {:.2} s; rig in {}",
             a.input.display(),
             metrics.elements,
             metrics.frames,
             metrics.joints,
+            match metrics.sliding_joints {
+                0 => String::new(),
+                n => format!("{n} sliding, "),
+            },
             metrics.joints_before_merge,
             metrics.rmse_pct,
             metrics

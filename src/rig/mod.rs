@@ -115,6 +115,9 @@ impl Default for RigOptions {
 pub struct Metrics {
     /// Joints in the rig.
     pub joints: usize,
+    /// Joints that slide (prismatic) as well as turn.
+    #[serde(default)]
+    pub sliding_joints: usize,
     /// RMSE of the skinned elements over all frames.
     pub rmse_pct: f64,
     /// RMSE on the held-out frames with interpolated poses.
@@ -494,6 +497,7 @@ pub fn rig_motion(
     };
     let metrics = Metrics {
         joints: j,
+        sliding_joints: bones.sliding.iter().filter(|s| **s).count(),
         rmse_pct: 100.0 * rmse / scale,
         rmse_heldout_pct: (held_n > 0).then(|| 100.0 * (held_err / held_n as f64).sqrt() / scale),
         seconds: start.elapsed().as_secs_f64(),

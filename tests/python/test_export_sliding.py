@@ -33,6 +33,9 @@ def arm(tmp_path_factory):
 def test_the_rig_slides_and_the_glb_keys_the_slide_on_a_child_joint(arm):
     header = json.loads((arm["base"] / "rig" / "rig.json").read_text())
     assert header["files"].get("slides") == "slides.f32"
+    metrics = json.loads((arm["base"] / "rig" / "metrics.json").read_text())
+    # One slide where the arm has one; with it, the joints stay within 1.5x its 6 moving ones.
+    assert metrics["sliding_joints"] == 1 and metrics["joints"] <= 9, metrics
     r = validate_gltf(arm["glb"])
     assert (r["errors"], r["warnings"]) == (0, 0), r["messages"]
     doc = gltf_json(arm["glb"])
