@@ -158,10 +158,16 @@ fn panel(c: &mut Canvas, view: &View, rig: &Rig, pose: &Pose, coloured: bool) {
         let (x, y) = view.px(p);
         c.dot(x, y, 1, col);
     }
+    const SLIDE: [u8; 3] = [240, 140, 0];
     let joints: Vec<DVec3> = (0..b.len()).map(|j| g[j].apply(b.joints[j])).collect();
     for (j, p) in b.parents.iter().enumerate() {
         if let Some(p) = p {
-            c.line(view.px(joints[*p]), view.px(joints[j]), [200, 30, 30]);
+            // A sliding bone's head leaves its parent joint: the slide is drawn in orange.
+            let head = g[j].apply(b.pivot(j));
+            if b.slides(j) {
+                c.line(view.px(joints[*p]), view.px(head), SLIDE);
+            }
+            c.line(view.px(head), view.px(joints[j]), [200, 30, 30]);
         }
     }
     for (j, q) in joints.iter().enumerate() {
@@ -172,6 +178,11 @@ fn panel(c: &mut Canvas, view: &View, rig: &Rig, pose: &Pose, coloured: bool) {
             if j == 0 { 4 } else { 3 },
             if j == 0 { [20, 20, 200] } else { [20, 20, 20] },
         );
+    }
+    // The head of a sliding bone (its joint node on export) is what slides.
+    for j in (0..b.len()).filter(|&j| b.slides(j)) {
+        let (x, y) = view.px(g[j].apply(b.pivot(j)));
+        c.dot(x, y, 4, SLIDE);
     }
 }
 
