@@ -979,9 +979,11 @@ const SLIDE_MIN: f64 = 0.01;
 const SLIDE_MAX_TURN: f64 = 0.35;
 
 /// Smallest share of a sliding part's squared displacement along its main axis. From known
-/// motion: the robot arm's forearm 0.983; CesiumMan's thigh against its pelvis 0.819 (it
-/// turns by up to 0.29 rad, but about a ball joint the weak bones misplace).
-const SLIDE_LINE: f64 = 0.95;
+/// motion: the robot arm's forearm 0.983 at the default prior strength, 0.934-0.943 at the
+/// two weakest of the README's ten (its weak chain's turns leave noise); CesiumMan's thigh
+/// against its pelvis 0.819 (it turns by up to 0.29 rad, about a ball joint the weak bones
+/// misplace), its limbs against the root across hinges 0.827-0.857.
+const SLIDE_LINE: f64 = 0.9;
 
 /// Strong bones tried as fold targets per leaf (see [`merge::fold`]).
 const FOLD_TARGETS: usize = 2;
