@@ -27,6 +27,16 @@ def blender(glb: Path, frames, out: Path) -> dict:
     return json.loads(out.read_text())
 
 
+def largest_gap(theirs, ours: np.ndarray) -> float:
+    """Largest distance between Blender's evaluated vertices and ours, vertex by vertex, or as
+    point sets when the importer split or merged vertices."""
+    theirs = np.asarray(theirs, dtype=np.float64)
+    if theirs.shape == ours.shape:
+        return float(np.linalg.norm(theirs - ours, axis=-1).max())
+    return float(max(np.linalg.norm(theirs[:, None] - ours[None], axis=-1).min(axis=1).max(),
+                     np.linalg.norm(ours[:, None] - theirs[None], axis=-1).min(axis=1).max()))
+
+
 def first_key_time(glb: Path) -> float:
     doc = gltf_json(glb)
     return min(doc["accessors"][s["input"]]["min"][0] for a in doc.get("animations", []) for s in a["samplers"])
@@ -51,12 +61,7 @@ def test_blender_imports_and_skins_like_riggs(shared, tmp_path, name):
     ours = dump["mesh"]
     d = diagonal(ours)
     for i, pts in enumerate(b["positions"]):
-        theirs = np.asarray(pts, dtype=np.float64)
-        if theirs.shape == ours[i].shape:
-            err = np.linalg.norm(theirs - ours[i], axis=-1).max()
-        else:  # the importer may split or merge vertices: compare as point sets
-            err = max(np.linalg.norm(theirs[:, None] - ours[i][None], axis=-1).min(axis=1).max(),
-                      np.linalg.norm(ours[i][:, None] - theirs[None], axis=-1).min(axis=1).max())
+        err = largest_gap(pts, ours[i])
         assert err <= 1e-3 * d, f"{name} frame {frames[i]}: Blender vs riggs {err / d:.2e} of the diagonal"
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import run_riggs, three_skin
-from test_export_blender import blender
+from test_export_blender import blender, largest_gap
 from test_export_gltf import diagonal, export, gltf_json, usd_skinned_points, validate_gltf
 
 # Ground-truth frames compared (of the synth default's 60 over 2 s).
@@ -78,10 +78,5 @@ def test_blender_moves_the_slide_like_riggs(arm, tmp_path):
     ours = dump["mesh"]
     d = diagonal(ours)
     for i, pts in enumerate(b["positions"]):
-        theirs = np.asarray(pts, dtype=np.float64)
-        if theirs.shape == ours[i].shape:
-            err = np.linalg.norm(theirs - ours[i], axis=-1).max()
-        else:  # the importer may split or merge vertices: compare as point sets
-            err = max(np.linalg.norm(theirs[:, None] - ours[i][None], axis=-1).min(axis=1).max(),
-                      np.linalg.norm(ours[i][:, None] - theirs[None], axis=-1).min(axis=1).max())
+        err = largest_gap(pts, ours[i])
         assert err <= 1e-3 * d, f"frame {frames[i]}: Blender vs riggs {err / d:.2e} of the diagonal"
