@@ -678,8 +678,8 @@ impl<'a> Problem<'a> {
     /// The rigid motion of bone j's subtree about its world pivot `c` that best fits the
     /// targets with every other bone held (rotation pulled toward `q0` by `prior`; a root
     /// or a sliding bone also translates). Residual model, per element: v - out =
-    /// R (x - s c) + s c (+ s t when it translates), x the subtree's blended part and s its weight; h below is sum (x - s c)
-    /// (v - out - s c)^T, summed over bone pairs.
+    /// R (x - s c) + s c (+ s t when it translates), x the subtree's blended part and s its
+    /// weight; h below is sum (x - s c) (v - out - s c)^T, summed over bone pairs.
     #[allow(clippy::too_many_arguments)]
     fn block_step(
         &self,

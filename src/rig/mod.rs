@@ -898,9 +898,7 @@ impl MergeSearch<'_> {
         }
         None
     }
-}
 
-impl MergeSearch<'_> {
     /// Replaces a chain of weak bones above a strong bone by a slide of that bone against
     /// the bone at the chain's top, when the chain's turns together translate the part (no
     /// fixed pivot fits, and the part keeps its orientation against the top bone) and the
@@ -935,7 +933,7 @@ impl MergeSearch<'_> {
                     return None;
                 }
                 let rel: Vec<glam::DQuat> = g.iter().map(|f| f[top].r.inverse() * f[j].r).collect();
-                let mean = math::chordal_mean(rel.iter().copied(), rel[0])?;
+                let mean = math::chordal_mean(rel.iter().copied(), *rel.first()?)?;
                 if rel.iter().any(|q| q.angle_between(mean) > SLIDE_MAX_TURN) {
                     return None;
                 }

@@ -1433,6 +1433,11 @@ fn a_telescoping_part_gets_one_sliding_joint_that_saves_loads_and_exports() {
     let dir = std::env::temp_dir().join(format!("riggs-slide-{}", std::process::id()));
     r.rig.save(&dir).unwrap();
     assert_eq!(super::Rig::load(&dir).unwrap(), r.rig);
+    // A slide on the root is refused (the root translation moves it).
+    let mut bad = r.rig.clone();
+    bad.animation.slides[0] = [0.1, 0.0, 0.0];
+    let e = bad.validate().unwrap_err();
+    assert!(e.contains("joint 0 is a root"), "{e}");
     std::fs::write(dir.join("slides.f32"), [0u8; 8]).unwrap();
     let e = super::Rig::load(&dir).unwrap_err().to_string();
     assert!(e.contains("slides.f32") && e.contains("bytes"), "{e}");

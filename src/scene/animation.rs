@@ -30,7 +30,7 @@ impl Animation {
     pub fn sliding(&self) -> Vec<bool> {
         let mut s = vec![false; self.joints];
         for (k, x) in self.slides.iter().enumerate() {
-            if *x != [0.0; 3] {
+            if *x != [0.0; 3] && self.joints > 0 {
                 s[k % self.joints] = true;
             }
         }

@@ -67,6 +67,34 @@ mod tests {
     }
 
     #[test]
+    fn animation_slides_are_all_or_nothing_finite_and_name_their_joints() {
+        let mut a = Animation {
+            times: vec![0.0, 1.0],
+            joints: 2,
+            rotations: vec![[0.0, 0.0, 0.0, 1.0]; 4],
+            root_translation: vec![[0.0; 3]; 2],
+            slides: Vec::new(),
+        };
+        a.validate().unwrap();
+        assert_eq!((a.sliding(), a.slide(1, 1)), (vec![false, false], [0.0; 3]));
+        a.slides = vec![[0.0; 3], [0.0; 3], [0.0; 3], [0.5, 0.0, 0.0]];
+        a.validate().unwrap();
+        assert_eq!(
+            (a.sliding(), a.slide(1, 1)),
+            (vec![false, true], [0.5, 0.0, 0.0])
+        );
+        a.slides[3][1] = f32::NAN;
+        let e = a.validate().unwrap_err().to_string();
+        assert!(e.contains("joint 1 at frame 1"), "{e}");
+        a.slides.truncate(3);
+        assert!(a
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("frames x joints"));
+    }
+
+    #[test]
     fn sequence_refuses_ragged_frames_nan_unsorted_times_and_stray_faces() {
         let f = |z: f32| vec![[0.0, 0.0, z], [1.0, 0.0, z], [0.0, 1.0, z]];
         let s =
