@@ -175,15 +175,31 @@ impl Bvh {
         pos.into_iter().map(Into::into).collect()
     }
     /// The whole clip as an [`Animation`] (rotations about each joint's rest position,
-    /// root translation = the root's position channels). Position channels on non-root
-    /// joints have no place in an Animation and are dropped.
+    /// root translation = the root's position channels, and the position channels of other
+    /// joints as their slides: translations in the parent's frame after the rotation).
     pub fn to_animation(&self) -> Animation {
         let mut rotations = Vec::with_capacity(self.frames * self.len());
         let mut root_translation = Vec::with_capacity(self.frames);
+        let mut slides = Vec::new();
+        let slid = (0..self.len()).any(|j| {
+            self.parents[j].is_some()
+                && self.channels[j].iter().any(|c| {
+                    matches!(
+                        c,
+                        Channel::Xposition | Channel::Yposition | Channel::Zposition
+                    )
+                })
+        });
         for t in 0..self.frames {
             let p = self.pose(t);
             rotations.extend(p.rotations.iter().map(|q| q.to_array()));
             root_translation.push(p.root_translation.into());
+            if slid {
+                slides.extend((0..self.len()).map(|j| match self.parents[j] {
+                    Some(_) => (p.translations[j] - glam::Vec3::from(self.offsets[j])).into(),
+                    None => [0.0; 3],
+                }));
+            }
         }
         Animation {
             times: (0..self.frames)
@@ -192,7 +208,7 @@ impl Bvh {
             joints: self.len(),
             rotations,
             root_translation,
-            slides: Vec::new(),
+            slides,
         }
     }
 }
@@ -498,6 +514,49 @@ Frame Time: 0.5
         let a = b.to_animation();
         assert_eq!(a.times, [0.0, 0.5, 1.0]);
         a.validate().unwrap();
+        assert!(a.slides.is_empty(), "only the root has position channels");
+    }
+
+    #[test]
+    fn position_channels_below_the_root_become_slides() {
+        // mid telescopes along x (and turns), tip follows it.
+        let slid = CHAIN
+            .replace(
+                "CHANNELS 2 Xrotation Zrotation",
+                "CHANNELS 3 Xposition Xrotation Zrotation",
+            )
+            .replace("0 0 0 0 0 0 0 0\n", "0 0 0 0 0 0 0 0 0\n")
+            .replace("1 2 3 90 0 0 0 0\n", "1 2 3 90 0 0 0.5 0 0\n")
+            .replace("0 0 0 0 0 0 90 90\n", "0 0 0 0 0 0 -0.25 90 90\n");
+        let b = parse(&slid, Path::new("slid.bvh")).unwrap();
+        let a = b.to_animation();
+        a.validate().unwrap();
+        assert_eq!(a.sliding(), vec![false, true, false]);
+        assert_eq!(
+            (a.slide(1, 1), a.slide(2, 1)),
+            ([0.5, 0.0, 0.0], [-0.25, 0.0, 0.0])
+        );
+        // The animation's own forward kinematics (joints turn about their rest position,
+        // then slide in the parent's frame) puts every joint where the BVH does.
+        let rest = b.rest_positions();
+        for t in 0..3 {
+            let mut g: Vec<glam::Affine3A> = Vec::new();
+            for j in 0..b.len() {
+                let c = glam::Vec3::from(rest[j]);
+                let q = glam::Quat::from_array(a.frame(t)[j]);
+                let local = glam::Affine3A::from_translation(c + glam::Vec3::from(a.slide(t, j)))
+                    * glam::Affine3A::from_quat(q)
+                    * glam::Affine3A::from_translation(-c);
+                g.push(match b.parents[j] {
+                    Some(p) => g[p] * local,
+                    None => glam::Affine3A::from_translation(a.root_translation[t].into()) * local,
+                });
+            }
+            for (j, w) in b.world_positions(t).iter().enumerate() {
+                let ours: [f32; 3] = g[j].transform_point3(rest[j].into()).into();
+                assert!(near(ours, *w), "frame {t} joint {j}: {ours:?} vs {w:?}");
+            }
+        }
     }
 
     fn err(text: &str) -> String {
