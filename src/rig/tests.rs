@@ -1442,6 +1442,34 @@ fn a_telescoping_part_gets_one_sliding_joint_that_saves_loads_and_exports() {
     let e = super::Rig::load(&dir).unwrap_err().to_string();
     assert!(e.contains("slides.f32") && e.contains("bytes"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
-    // The exported clip moves the elements as the rig does.
+    // The rig's animation (slides read back from it, as export and eval do) follows the capture.
     assert!(super::rig_rmse(&r.rig, &seq).unwrap() < 1e-3 * 2.0);
+}
+
+#[test]
+fn a_slide_is_found_over_six_decades_of_scene_scale() {
+    // At 1e-3 the search ends with 10 joints and no slide, with or without slides (4 at
+    // scale 1 without them): a scale dependence of the structure search that the bending
+    // tube does not show. 1e-2 to 1e4 give the same rig.
+    let (b, pts, bone, poses) = telescope(24);
+    let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
+    let o = super::RigOptions::default();
+    let base = super::rig_motion(&seq, None, None, None, &o).unwrap();
+    for s in [1e-2f32, 1e4] {
+        let r = super::rig_motion(&scaled(&seq, s), None, None, None, &o).unwrap();
+        assert_eq!(
+            r.rig.skeleton.parents, base.rig.skeleton.parents,
+            "scale {s}"
+        );
+        assert_eq!(
+            r.rig.animation.sliding(),
+            base.rig.animation.sliding(),
+            "scale {s}"
+        );
+        assert!(
+            r.metrics.rmse_pct < 0.01,
+            "scale {s}: rmse {}",
+            r.metrics.rmse_pct
+        );
+    }
 }
