@@ -1448,9 +1448,11 @@ fn a_telescoping_part_gets_one_sliding_joint_that_saves_loads_and_exports() {
 
 #[test]
 fn a_slide_is_found_over_six_decades_of_scene_scale() {
-    // At 1e-3 the search ends with 10 joints and no slide, with or without slides (4 at
-    // scale 1 without them): a scale dependence of the structure search that the bending
-    // tube does not show. 1e-2 to 1e4 give the same rig.
+    // 1e-2, 0.1, 10, 8192 and 1e4 give the same rig. At 1e-3 the search ends with 10 joints
+    // and at 1/1024 (which keeps every farthest-point tie of the regular tube) with 3 at
+    // 0.26 %, with or without slides: before the slide is found, rotations emulate it, and
+    // the greedy merges then hang on rounding (without slides: 4 joints at scale 1 with
+    // 0.035 %, 4 at 8192 with 0.002 %).
     let (b, pts, bone, poses) = telescope(24);
     let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
     let o = super::RigOptions::default();
