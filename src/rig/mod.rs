@@ -910,7 +910,7 @@ impl MergeSearch<'_> {
         let weak = weak_bones(&st.w.support(n));
         let children = bones.children();
         let g = world_transforms(bones, &st.poses);
-        let moves: Vec<merge::Merge> = (0..n)
+        let moves: Vec<(usize, merge::Merge)> = (0..n)
             .filter(|&j| !weak[j] && !bones.slides(j))
             .filter_map(|j| {
                 let mut top = bones.parents[j]?;
@@ -919,11 +919,7 @@ impl MergeSearch<'_> {
                     top = bones.parents[top]?;
                     chain += 1;
                 }
-                // A slide has the three degrees of freedom per frame of one bone's turn: it
-                // models less only in place of two weak bones or more (the default video
-                // quadruped's one weak hip bone became a slide of 0.18 of the diagonal for
-                // the same error).
-                if chain < 2 {
+                if chain == 0 {
                     return None;
                 }
                 // A part that turns about some point of the top bone needs no slide, and one
@@ -949,15 +945,29 @@ impl MergeSearch<'_> {
                 if !(ev[0] >= SLIDE_LINE * (ev[0] + ev[1] + ev[2])) {
                     return None;
                 }
-                merge::reattach_sliding(bones, j, top, &weak)
+                merge::reattach_sliding(bones, j, top, &weak).map(|m| (chain, m))
             })
             .collect();
+        // A slide has the three degrees of freedom per frame of one bone's turn: it models
+        // less in place of two weak bones or more, and in place of one only when it fits
+        // clearly better (the default video quadruped's one weak hip bone became a slide of
+        // 0.18 of the diagonal for the same error).
+        let now = st.rmse(bones, self.targets);
         moves
             .into_iter()
-            .map(|m| {
+            .map(|(chain, m)| {
                 let s2 = carry_over(bones, st, &m);
                 let s3 = self.refit(&m.0, s2, 1);
-                (s3.rmse(&m.0, self.targets), m.0, s3)
+                let e = s3.rmse(&m.0, self.targets);
+                (
+                    if chain == 1 && e > SLIDE_GAIN * now {
+                        f64::INFINITY
+                    } else {
+                        e
+                    },
+                    m.0,
+                    s3,
+                )
             })
             .filter(|(e, _, _)| *e <= self.limit)
             .min_by(|a, b| a.0.total_cmp(&b.0))
@@ -969,6 +979,10 @@ impl MergeSearch<'_> {
 /// against the bone above its weak chain misses over the frames for the chain to become a
 /// slide (below it the part turns about a point, and a revolute joint fits).
 const SLIDE_MIN: f64 = 0.01;
+
+/// Largest share of the current error that a slide in place of a single weak bone may leave
+/// (in place of two or more, the merge limit decides alone).
+const SLIDE_GAIN: f64 = 0.5;
 
 /// Largest turn (radians) of a part against the bone above its weak chain, from the mean
 /// over the frames, for the chain to become a slide. From known motion the robot arm's

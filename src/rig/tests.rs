@@ -1448,16 +1448,17 @@ fn a_telescoping_part_gets_one_sliding_joint_that_saves_loads_and_exports() {
 
 #[test]
 fn a_slide_is_found_over_six_decades_of_scene_scale() {
-    // 1e-2, 0.1, 10, 8192 and 1e4 give the same rig. At 1e-3 the search ends with 10 joints
-    // and at 1/1024 (which keeps every farthest-point tie of the regular tube) with 3 at
-    // 0.26 %, with or without slides: before the slide is found, rotations emulate it, and
-    // the greedy merges then hang on rounding (without slides: 4 joints at scale 1 with
-    // 0.035 %, 4 at 8192 with 0.002 %).
+    // 1/1024, 1e-2, 0.1, 10, 8192 and 1e4 give the same rig. At 1e-3 the search ends with 10
+    // joints and no weak chain, with or without slides: the rounding of the scaled f32
+    // positions changes the farthest-point ties of the regular tube (1/1024, exact in
+    // binary, keeps them and the scale-1 skeleton). 1/1024 ended with one weak bone
+    // emulating the slide (3 joints, 0.26 %) until a slide could replace a single weak bone
+    // that it fits clearly better.
     let (b, pts, bone, poses) = telescope(24);
     let seq = skin_rigid(&b, &pts, &bone, &poses, 1.0 / 24.0);
     let o = super::RigOptions::default();
     let base = super::rig_motion(&seq, None, None, None, &o).unwrap();
-    for s in [1e-2f32, 1e4] {
+    for s in [1.0 / 1024.0, 1e-2f32, 1e4] {
         let r = super::rig_motion(&scaled(&seq, s), None, None, None, &o).unwrap();
         assert_eq!(
             r.rig.skeleton.parents, base.rig.skeleton.parents,
