@@ -379,6 +379,8 @@ pub struct Problem<'a> {
     moments: Vec<RestPair>,
     /// Centroid of the rest positions (the moments are taken about it).
     centroid: DVec3,
+    /// The sliding bones, in order: their translations follow the root's in a parameter step.
+    sliding: Vec<usize>,
 }
 
 /// Sums over elements and influence pairs (s on bone a, t on bone b) of one bone pair, in
@@ -547,14 +549,8 @@ impl<'a> Problem<'a> {
             pairs_from,
             moments,
             centroid,
+            sliding: (0..n).filter(|&j| bones.slides(j)).collect(),
         }
-    }
-
-    /// The sliding bones, in order: their translations follow the root's in a parameter step.
-    fn sliding_bones(&self) -> Vec<usize> {
-        (0..self.bones.len())
-            .filter(|&j| self.bones.slides(j))
-            .collect()
     }
 
     /// True when bone k is in bone j's subtree.
@@ -828,7 +824,7 @@ impl<'a> Problem<'a> {
     fn normal_equations_of(&self, fm: &FrameMoments, g: &[Rigid]) -> (Vec<f64>, Vec<f64>) {
         let b = self.bones;
         let nb = b.len();
-        let slid = self.sliding_bones();
+        let slid = &self.sliding;
         let np = 3 * nb + 3 + 3 * slid.len();
         let ot = 3 * nb;
         let pivots: Vec<DVec3> = (0..nb).map(|j| g[j].apply(b.pivot(j))).collect();
@@ -963,7 +959,7 @@ impl<'a> Problem<'a> {
                 g[k] = m.mul(&g[k]);
             }
         }
-        for (k, &j) in self.sliding_bones().iter().enumerate() {
+        for (k, &j) in self.sliding.iter().enumerate() {
             let o = 3 * nb + 3 + 3 * k;
             let t = DVec3::new(step[o], step[o + 1], step[o + 2]);
             for &s in &self.sub_bones[j] {
@@ -1012,7 +1008,7 @@ impl<'a> Problem<'a> {
             return;
         }
         let nb = self.bones.len();
-        let np = 3 * nb + 3 + 3 * self.sliding_bones().len();
+        let np = 3 * nb + 3 + 3 * self.sliding.len();
         let use_prior = smooth > 0.0 && prior_local.len() == nb;
         let mut mu = vec![0.0; nb];
         let prior_cost = |g: &[Rigid], mu: &[f64]| -> f64 {

@@ -350,9 +350,8 @@ impl Rig {
             .validate()
             .map_err(|e| format!("animation: {e}"))?;
         // The root translation moves a root; a slide there would be a second one.
-        if let Some(r) =
-            (0..j).find(|&r| self.skeleton.parents[r].is_none() && self.animation.sliding()[r])
-        {
+        let sliding = self.animation.sliding();
+        if let Some(r) = (0..j).find(|&r| self.skeleton.parents[r].is_none() && sliding[r]) {
             return Err(format!(
                 "joint {r} is a root and cannot slide (its translation is root_translation)"
             ));
