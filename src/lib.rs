@@ -7,6 +7,7 @@
 
 pub mod asset;
 pub mod io;
+pub mod memory;
 pub mod progress;
 pub mod recon;
 pub mod render;

@@ -23,6 +23,8 @@ pub enum Bench {
     Mlp(super::reconstruct::MlpBenchArgs),
     /// Rigging time, memory and error over 1k-100k elements x 20-200 frames and solver effort, plus the glTF assets.
     Rig(super::rig::BenchArgs),
+    /// Reconstruction speed against error: test PSNR against iterations and training seconds per preset (table, JSON, plot).
+    Recon(super::reconstruct::ReconBenchArgs),
 }
 
 /// Arguments of `riggs bench export`.
@@ -49,6 +51,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Bench::Render(r) => super::render::bench(r),
         Bench::Rig(r) => super::rig::bench(r),
         Bench::Mlp(m) => super::reconstruct::bench_mlp(m),
+        Bench::Recon(r) => super::reconstruct::bench_recon(r),
     }
 }
 

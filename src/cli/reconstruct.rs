@@ -1,7 +1,7 @@
 use anyhow::Context;
 use riggs::io::dnerf;
 use riggs::recon::data::{factor_for, load_views, View};
-use riggs::recon::pipeline::{fit, FitOptions};
+use riggs::recon::pipeline::{fit, fit_probed, FitOptions};
 use riggs::recon::train::{evaluate, TrainConfig, Trainer};
 use std::path::{Path, PathBuf};
 
@@ -177,35 +177,8 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
             "--arap {w} must be a finite weight >= 0"
         );
     }
-    let ds = dnerf::read(&a.common.dataset)
-        .with_context(|| format!("{}: cannot read the dataset", a.common.dataset.display()))?;
-    let max_side = a
-        .common
-        .max_side
-        .unwrap_or(if a.common.quick { 100 } else { 200 });
-    let factor = factor_for(ds.width.max(ds.height), max_side);
     let cfg = config(a);
-    let train = load_views(&ds, "train", factor, cfg.background, true).with_context(|| {
-        format!(
-            "{}: cannot load the training frames",
-            a.common.dataset.display()
-        )
-    })?;
-    let test_split = if ds.split("test").is_empty() {
-        "val"
-    } else {
-        "test"
-    };
-    let test = if ds.split(test_split).is_empty() {
-        Vec::new()
-    } else {
-        load_views(&ds, test_split, factor, cfg.background, false).with_context(|| {
-            format!(
-                "{}: cannot load the {test_split} frames",
-                a.common.dataset.display()
-            )
-        })?
-    };
+    let (train, test) = load(a, &cfg)?;
     let times: Vec<f32> = train.iter().map(|v| v.time).collect();
     let duration = clip_duration(&a.common.dataset, &times, a.common.duration)?;
     std::fs::create_dir_all(&a.common.out)
@@ -249,6 +222,40 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
         seconds,
         duration,
     })
+}
+
+/// The training views and the test views (test split, else val; none when neither has
+/// frames) of `a`'s dataset, at the preset's image size.
+fn load(a: &Args, cfg: &TrainConfig) -> anyhow::Result<(Vec<View>, Vec<View>)> {
+    let ds = dnerf::read(&a.common.dataset)
+        .with_context(|| format!("{}: cannot read the dataset", a.common.dataset.display()))?;
+    let max_side = a
+        .common
+        .max_side
+        .unwrap_or(if a.common.quick { 100 } else { 200 });
+    let factor = factor_for(ds.width.max(ds.height), max_side);
+    let train = load_views(&ds, "train", factor, cfg.background, true).with_context(|| {
+        format!(
+            "{}: cannot load the training frames",
+            a.common.dataset.display()
+        )
+    })?;
+    let test_split = if ds.split("test").is_empty() {
+        "val"
+    } else {
+        "test"
+    };
+    let test = if ds.split(test_split).is_empty() {
+        Vec::new()
+    } else {
+        load_views(&ds, test_split, factor, cfg.background, false).with_context(|| {
+            format!(
+                "{}: cannot load the {test_split} frames",
+                a.common.dataset.display()
+            )
+        })?
+    };
+    Ok((train, test))
 }
 
 fn write_outputs(
@@ -355,5 +362,170 @@ pub fn bench_mlp(a: MlpBenchArgs) -> anyhow::Result<()> {
             println!("{width:>6} {depth:>6} {params:>8} {ms:>10.2}");
         }
     }
+    Ok(())
+}
+
+/// The presets `riggs bench recon` compares.
+#[derive(Clone, Copy, Debug, PartialEq, clap::ValueEnum)]
+pub enum Preset {
+    /// `--quick`.
+    Quick,
+    /// The default preset.
+    Default,
+}
+
+/// Arguments of `riggs bench recon`.
+#[derive(clap::Args)]
+pub struct ReconBenchArgs {
+    /// D-NeRF dataset to train on. Default: the synthetic `--creature`, written to OUT/data.
+    pub dataset: Option<PathBuf>,
+    /// Creature of the synthetic dataset (see `riggs synth --list`).
+    #[arg(long, value_name = "NAME", default_value = "jumpingjack")]
+    pub creature: String,
+    /// Image side of the synthetic dataset (200: the zoo's benchmark).
+    #[arg(long, value_name = "PX", default_value_t = 200)]
+    pub size: u32,
+    /// Train times of the synthetic dataset.
+    #[arg(long, value_name = "N", default_value_t = 60)]
+    pub frames: usize,
+    /// Presets to compare, each a fresh run.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = vec![Preset::Quick, Preset::Default])]
+    pub presets: Vec<Preset>,
+    /// Test evaluations per preset, evenly spaced over its iterations (the last on the finished model).
+    #[arg(long, default_value_t = 10)]
+    pub evals: usize,
+    /// Override every preset's iteration count.
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Random seed (as `riggs reconstruct --seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output folder: bench-recon.png (test PSNR against iterations and seconds, quick red,
+    /// default blue), bench-recon.json, and data/ for the synthetic dataset.
+    #[arg(long, value_name = "DIR", default_value = "bench-recon")]
+    pub out: PathBuf,
+}
+
+/// One evaluation of a preset's run.
+#[derive(Clone, Debug, serde::Serialize)]
+struct BenchRow {
+    preset: &'static str,
+    iteration: usize,
+    seconds: f64,
+    psnr: f64,
+    ssim: f64,
+    gaussians: usize,
+    peak_mib: f64,
+}
+
+/// Runs `riggs bench recon`: test PSNR and SSIM against iterations and training seconds for
+/// each preset, as a table, a JSON file and a plot.
+pub fn bench_recon(a: ReconBenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.evals >= 1, "--evals must be at least 1");
+    anyhow::ensure!(!a.presets.is_empty(), "--presets names no preset");
+    anyhow::ensure!(a.iterations != Some(0), "--iterations must be at least 1");
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create", a.out.display()))?;
+    let dataset = match &a.dataset {
+        Some(d) => d.clone(),
+        None => {
+            let dir = a.out.join("data");
+            super::synth::run(super::synth::Args {
+                creature: a.creature.clone(),
+                frames: a.frames,
+                size: a.size,
+                views_per_time: 1,
+                background: super::synth::Bg::White,
+                seed: 0,
+                samples: 3,
+                bvh: PathBuf::from(riggs::synth::DEFAULT_BVH),
+                out: Some(dir.clone()),
+                list: false,
+            })?;
+            dir
+        }
+    };
+    println!(
+        "{:<8} {:>10} {:>10} {:>9} {:>7} {:>10} {:>9}",
+        "preset", "iteration", "train s", "test dB", "SSIM", "gaussians", "peak MiB"
+    );
+    let mut rows: Vec<BenchRow> = Vec::new();
+    let mut series = Vec::new();
+    for &preset in &a.presets {
+        let name = match preset {
+            Preset::Quick => "quick",
+            Preset::Default => "default",
+        };
+        let args = Args {
+            common: Common {
+                dataset: dataset.clone(),
+                out: a.out.clone(),
+                quick: preset == Preset::Quick,
+                iterations: a.iterations,
+                max_side: None,
+                resume: false,
+                duration: None,
+                arap: None,
+                random_background: false,
+                seed: a.seed,
+                hull_times: None,
+            },
+            checkpoint_every: 0,
+            json: false,
+        };
+        let cfg = config(&args);
+        let (train, test) = load(&args, &cfg)?;
+        anyhow::ensure!(
+            !test.is_empty(),
+            "{}: no test or val frames to evaluate",
+            dataset.display()
+        );
+        riggs::memory::reset_peak();
+        let every = cfg.iterations.div_ceil(a.evals).max(1);
+        let mut points = Vec::new();
+        let bg = cfg.background;
+        let mut probe = |tr: &Trainer| -> Result<(), riggs::recon::pipeline::ReconError> {
+            let (psnr, ssim) = evaluate(&tr.model, &test, bg)?;
+            let r = BenchRow {
+                preset: name,
+                iteration: tr.iteration,
+                seconds: tr.seconds,
+                psnr,
+                ssim,
+                gaussians: tr.model.gaussians.len(),
+                peak_mib: riggs::memory::peak_mib(),
+            };
+            println!(
+                "{:<8} {:>10} {:>10.1} {:>9.2} {:>7.4} {:>10} {:>9.0}",
+                r.preset, r.iteration, r.seconds, r.psnr, r.ssim, r.gaussians, r.peak_mib
+            );
+            points.push((r.iteration, r.seconds, r.psnr));
+            rows.push(r);
+            Ok(())
+        };
+        fit_probed(cfg, &train, &FitOptions::default(), every, &mut probe)
+            .with_context(|| format!("{}: reconstruction failed", dataset.display()))?;
+        series.push(points);
+    }
+    let plot = a.out.join("bench-recon.png");
+    riggs::recon::curve::plot_speed_error(&series, &plot)?;
+    let json = serde_json::json!({
+        "dataset": dataset,
+        "rows": rows,
+    });
+    riggs::io::write_atomic(
+        &a.out.join("bench-recon.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    println!(
+        "wrote {} (test PSNR against iterations and training seconds; {}) and bench-recon.json",
+        plot.display(),
+        a.presets
+            .iter()
+            .zip(["red", "blue", "green", "purple"].iter().cycle())
+            .map(|(p, c)| format!("{p:?} {c}").to_lowercase())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     Ok(())
 }

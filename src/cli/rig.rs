@@ -214,20 +214,6 @@ fn synthetic_chain(n: usize, t: usize) -> anyhow::Result<riggs::scene::Sequence>
     Ok(riggs::scene::Sequence::from_frames(times, frames, vec![])?)
 }
 
-/// Peak resident memory of this process in MiB (Linux), 0 where unknown.
-fn peak_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
-                l.split_whitespace()
-                    .nth(1)
-                    .and_then(|v| v.parse::<f64>().ok())
-            })
-        })
-        .map_or(0.0, |kb| kb / 1024.0)
-}
-
 /// Runs `riggs bench rig`: a table of time, memory and error over sizes and efforts, and a plot.
 pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
     println!(
@@ -263,7 +249,7 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
             iters,
             m.joints,
             m.seconds,
-            peak_mib(),
+            riggs::memory::peak_mib(),
             m.rmse_pct,
             m.rmse_heldout_pct.map_or("-".into(), |v| format!("{v:.4}")),
             m.seconds * 1e9 / work

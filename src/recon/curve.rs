@@ -1,5 +1,6 @@
-//! The training curve as a PNG: loss and PSNR against iterations (left) and wall time
-//! (right), drawn with the rig's tiny plotter; axis ranges written in a 3x5 pixel font.
+//! The training curve as a PNG (loss and PSNR against iterations and wall time) and the
+//! speed-against-error plot of `riggs bench recon`, drawn with the rig's tiny plotter; axis
+//! ranges written in a 3x5 pixel font.
 
 use super::train::LogEntry;
 use crate::io::IoError;
@@ -66,11 +67,14 @@ fn range(v: impl Iterator<Item = f64>) -> (f64, f64) {
     }
 }
 
-/// One panel at canvas offset (ox, oy): `ys` against `xs`, with the ranges labelled.
-fn panel(c: &mut Canvas, ox: f64, oy: f64, xs: &[f64], ys: &[f64], col: [u8; 3], label: &str) {
+/// One curve of a panel: ys against xs in one colour.
+type Curve<'a> = (&'a [f64], &'a [f64], [u8; 3]);
+
+/// One panel at canvas offset (ox, oy): every curve over one shared range, labelled.
+fn panel(c: &mut Canvas, ox: f64, oy: f64, curves: &[Curve], label: &str, col: [u8; 3]) {
     let grey = [150, 150, 150];
-    let (x0, x1) = range(xs.iter().copied());
-    let (y0, y1) = range(ys.iter().copied());
+    let (x0, x1) = range(curves.iter().flat_map(|k| k.0.iter().copied()));
+    let (y0, y1) = range(curves.iter().flat_map(|k| k.1.iter().copied()));
     let (w, h) = (W as f64 - 2.0 * PAD, H as f64 - 2.0 * PAD);
     let at = |x: f64, y: f64| {
         (
@@ -80,18 +84,20 @@ fn panel(c: &mut Canvas, ox: f64, oy: f64, xs: &[f64], ys: &[f64], col: [u8; 3],
     };
     c.line((ox + PAD, oy + PAD), (ox + PAD, oy + PAD + h), grey);
     c.line((ox + PAD, oy + PAD + h), (ox + PAD + w, oy + PAD + h), grey);
-    let mut last: Option<(f64, f64)> = None;
-    for (&x, &y) in xs.iter().zip(ys) {
-        if !(x.is_finite() && y.is_finite()) {
-            last = None;
-            continue;
+    for &(xs, ys, kc) in curves {
+        let mut last: Option<(f64, f64)> = None;
+        for (&x, &y) in xs.iter().zip(ys) {
+            if !(x.is_finite() && y.is_finite()) {
+                last = None;
+                continue;
+            }
+            let p = at(x, y);
+            match last {
+                Some(q) => c.line(q, p, kc),
+                None => c.dot(p.0, p.1, 1, kc),
+            }
+            last = Some(p);
         }
-        let p = at(x, y);
-        match last {
-            Some(q) => c.line(q, p, col),
-            None => c.dot(p.0, p.1, 1, col),
-        }
-        last = Some(p);
     }
     let dark = [40, 40, 40];
     text(c, ox + 2.0, oy + PAD - 4.0, &format!("{y1:.3}"), dark);
@@ -123,10 +129,69 @@ pub fn plot_training(log: &[LogEntry], path: &Path) -> Result<(), IoError> {
     let psnr: Vec<f64> = log.iter().map(|e| e.psnr).collect();
     let mut c = Canvas::new(2 * W, 2 * H);
     let (red, blue) = ([200, 40, 40], [40, 80, 200]);
-    panel(&mut c, 0.0, 0.0, &it, &loss, red, "L - it");
-    panel(&mut c, W as f64, 0.0, &sec, &loss, red, "L - s");
-    panel(&mut c, 0.0, H as f64, &it, &psnr, blue, "dB - it");
-    panel(&mut c, W as f64, H as f64, &sec, &psnr, blue, "dB - s");
+    panel(&mut c, 0.0, 0.0, &[(&it, &loss, red)], "L - it", red);
+    panel(&mut c, W as f64, 0.0, &[(&sec, &loss, red)], "L - s", red);
+    panel(
+        &mut c,
+        0.0,
+        H as f64,
+        &[(&it, &psnr, blue)],
+        "dB - it",
+        blue,
+    );
+    panel(
+        &mut c,
+        W as f64,
+        H as f64,
+        &[(&sec, &psnr, blue)],
+        "dB - s",
+        blue,
+    );
+    c.save(path)
+}
+
+/// Colours of the speed-against-error curves, in the order of the series.
+pub const SERIES_COLOURS: [[u8; 3]; 4] =
+    [[200, 40, 40], [40, 80, 200], [30, 150, 60], [150, 60, 170]];
+
+/// One preset's test PSNR over a run: (iteration, training seconds, dB) per evaluation.
+pub type SpeedSeries = Vec<(usize, f64, f64)>;
+
+/// Writes test PSNR against iterations (left) and training seconds (right), one curve per
+/// series in [`SERIES_COLOURS`] order, to `path`.
+pub fn plot_speed_error(series: &[SpeedSeries], path: &Path) -> Result<(), IoError> {
+    if series.iter().all(|s| s.is_empty()) {
+        return Err(IoError::format(
+            path,
+            "speed against error",
+            "no evaluations to plot".to_string(),
+        ));
+    }
+    let cols: Vec<[Vec<f64>; 3]> = series
+        .iter()
+        .map(|s| {
+            [
+                s.iter().map(|p| p.0 as f64).collect(),
+                s.iter().map(|p| p.1).collect(),
+                s.iter().map(|p| p.2).collect(),
+            ]
+        })
+        .collect();
+    let colour = |i: usize| SERIES_COLOURS[i % SERIES_COLOURS.len()];
+    let by_it: Vec<Curve> = cols
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (c[0].as_slice(), c[2].as_slice(), colour(i)))
+        .collect();
+    let by_s: Vec<Curve> = cols
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (c[1].as_slice(), c[2].as_slice(), colour(i)))
+        .collect();
+    let dark = [40, 40, 40];
+    let mut c = Canvas::new(2 * W, H);
+    panel(&mut c, 0.0, 0.0, &by_it, "dB - it", dark);
+    panel(&mut c, W as f64, 0.0, &by_s, "dB - s", dark);
     c.save(path)
 }
 
@@ -160,6 +225,29 @@ mod tests {
         plot_training(&log[..1], &p).unwrap();
         let e = plot_training(&[], &p).unwrap_err().to_string();
         assert!(e.contains("training.png"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn speed_plot_draws_one_colour_per_series() {
+        let dir = std::env::temp_dir().join(format!("riggs-speed-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("speed.png");
+        let a: SpeedSeries = (1..6)
+            .map(|i| (i * 100, i as f64, 20.0 + i as f64))
+            .collect();
+        let b: SpeedSeries = (1..4)
+            .map(|i| (i * 300, 4.0 * i as f64, 22.0 + i as f64))
+            .collect();
+        plot_speed_error(&[a.clone(), b], &p).unwrap();
+        let img = image::open(&p).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (2 * W, H));
+        let has = |c: [u8; 3]| img.pixels().any(|p| p.0 == c);
+        assert!(has(SERIES_COLOURS[0]) && has(SERIES_COLOURS[1]));
+        assert!(!has(SERIES_COLOURS[2]), "only two series were given");
+        plot_speed_error(&[a], &p).unwrap();
+        let e = plot_speed_error(&[Vec::new()], &p).unwrap_err().to_string();
+        assert!(e.contains("speed.png"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

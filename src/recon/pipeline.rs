@@ -57,6 +57,19 @@ impl Default for FitOptions {
 
 /// Trains on `views` (fresh, or resumed when asked and a checkpoint exists).
 pub fn fit(config: TrainConfig, views: &[View], o: &FitOptions) -> Result<Trainer, ReconError> {
+    fit_probed(config, views, o, 0, &mut |_| Ok(()))
+}
+
+/// [`fit`], calling `probe` every `probe_every` iterations (0: never) and once on the finished
+/// model; the probe's time is left out of the training seconds, and it cannot change the
+/// run (the same settings give the same model with or without probes).
+pub fn fit_probed(
+    config: TrainConfig,
+    views: &[View],
+    o: &FitOptions,
+    probe_every: usize,
+    probe: &mut dyn FnMut(&Trainer) -> Result<(), ReconError>,
+) -> Result<Trainer, ReconError> {
     let mut tr = match (&o.checkpoint, o.resume) {
         (Some(p), true) if p.exists() => {
             let t = checkpoint::load(p)?;
@@ -87,6 +100,8 @@ pub fn fit(config: TrainConfig, views: &[View], o: &FitOptions) -> Result<Traine
     pb.set_position(tr.iteration as u64);
     let start = Instant::now();
     let base = tr.seconds;
+    // Seconds spent in probes, left out of the training time.
+    let mut probing = 0.0f64;
     let (mut acc_l, mut acc_p, mut acc_n) = (0.0f64, 0.0f64, 0usize);
     let mut done_here = 0;
     while tr.iteration < total {
@@ -98,7 +113,7 @@ pub fn fit(config: TrainConfig, views: &[View], o: &FitOptions) -> Result<Traine
         acc_l += s.loss;
         acc_p += s.psnr.min(99.0);
         acc_n += 1;
-        tr.seconds = base + start.elapsed().as_secs_f64();
+        tr.seconds = base + start.elapsed().as_secs_f64() - probing;
         if tr.iteration % o.log_every.max(1) == 0 || tr.iteration == total {
             let e = LogEntry {
                 iteration: tr.iteration,
@@ -117,6 +132,11 @@ pub fn fit(config: TrainConfig, views: &[View], o: &FitOptions) -> Result<Traine
                 checkpoint::save(&tr, p)?;
             }
         }
+        if probe_every > 0 && tr.iteration % probe_every == 0 && tr.iteration < total {
+            let t = Instant::now();
+            probe(&tr)?;
+            probing += t.elapsed().as_secs_f64();
+        }
     }
     pb.finish_and_clear();
     // A checkpoint loads bound to the nodes where they ended (`checkpoint::load` rebinds); the
@@ -126,6 +146,9 @@ pub fn fit(config: TrainConfig, views: &[View], o: &FitOptions) -> Result<Traine
     // that trained nothing holds the model as loaded or built, already bound.
     if done_here > 0 {
         tr.model.rebind();
+    }
+    if probe_every > 0 {
+        probe(&tr)?;
     }
     Ok(tr)
 }

@@ -141,24 +141,6 @@ pub fn machine_peak_flops(threads: usize) -> f64 {
     threads as f64 * mhz * 1e6 * lanes * fma * 2.0
 }
 
-/// Resets the kernel's peak-RSS mark (Linux); later reads give the peak since.
-fn reset_peak() {
-    let _ = std::fs::write("/proc/self/clear_refs", "5");
-}
-
-/// Peak resident set size in MiB since the last reset (0 where unknown).
-fn peak_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|v| v.parse::<f64>().ok())
-        })
-        .map_or(0.0, |kib| kib / 1024.0)
-}
-
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -175,7 +157,7 @@ pub fn run_cpu(cfg: &Config, mut row: impl FnMut(Row)) -> Result<(), RenderError
                     .num_threads(threads)
                     .build()
                     .map_err(|e| RenderError::Invalid(format!("thread pool: {e}")))?;
-                reset_peak();
+                crate::memory::reset_peak();
                 let r = pool.install(|| time_cpu(&params, &cam, cfg.repeats.max(1)))?;
                 let gflops = r.evals as f64 * FLOPS_PER_EVAL / (r.blend_ms * 1e-3);
                 row(Row {
@@ -186,7 +168,7 @@ pub fn run_cpu(cfg: &Config, mut row: impl FnMut(Row)) -> Result<(), RenderError
                     threads,
                     forward_ms: r.forward_ms,
                     backward_ms: r.backward_ms,
-                    peak_mib: peak_mib(),
+                    peak_mib: crate::memory::peak_mib(),
                     project_ms: r.project_ms,
                     bin_ms: r.bin_ms,
                     blend_ms: r.blend_ms,
@@ -214,7 +196,7 @@ pub fn run_wgpu(
             let npix = (size * size) as usize;
             let d_rgb = vec![[1.0f32, -0.5, 0.25]; npix];
             let d_alpha = vec![0.1f32; npix];
-            reset_peak();
+            crate::memory::reset_peak();
             let out = gpu.forward(&params, &cam, bg)?;
             gpu.backward(&params, &cam, &out, &d_rgb, &d_alpha)?;
             let (mut f, mut b) = (Vec::new(), Vec::new());
@@ -234,7 +216,7 @@ pub fn run_wgpu(
                 threads: rayon::current_num_threads(),
                 forward_ms: median(f),
                 backward_ms: median(b),
-                peak_mib: peak_mib(),
+                peak_mib: crate::memory::peak_mib(),
                 project_ms: 0.0,
                 bin_ms: 0.0,
                 blend_ms: 0.0,
