@@ -374,6 +374,16 @@ pub enum Preset {
     Default,
 }
 
+impl Preset {
+    /// The name in tables and on the command line.
+    fn name(self) -> &'static str {
+        match self {
+            Preset::Quick => "quick",
+            Preset::Default => "default",
+        }
+    }
+}
+
 /// Arguments of `riggs bench recon`.
 #[derive(clap::Args)]
 pub struct ReconBenchArgs {
@@ -400,8 +410,9 @@ pub struct ReconBenchArgs {
     /// Random seed (as `riggs reconstruct --seed`).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Output folder: bench-recon.png (test PSNR against iterations and seconds, quick red,
-    /// default blue), bench-recon.json, and data/ for the synthetic dataset.
+    /// Output folder: bench-recon.png (test PSNR against iterations and seconds, one colour
+    /// per preset in the order given: red, blue), bench-recon.json, and data/ for the
+    /// synthetic dataset.
     #[arg(long, value_name = "DIR", default_value = "bench-recon")]
     pub out: PathBuf,
 }
@@ -452,10 +463,7 @@ pub fn bench_recon(a: ReconBenchArgs) -> anyhow::Result<()> {
     let mut rows: Vec<BenchRow> = Vec::new();
     let mut series = Vec::new();
     for &preset in &a.presets {
-        let name = match preset {
-            Preset::Quick => "quick",
-            Preset::Default => "default",
-        };
+        let name = preset.name();
         let args = Args {
             common: Common {
                 dataset: dataset.clone(),
@@ -522,8 +530,8 @@ pub fn bench_recon(a: ReconBenchArgs) -> anyhow::Result<()> {
         plot.display(),
         a.presets
             .iter()
-            .zip(["red", "blue", "green", "purple"].iter().cycle())
-            .map(|(p, c)| format!("{p:?} {c}").to_lowercase())
+            .zip(riggs::recon::curve::SERIES_COLOURS.iter().cycle())
+            .map(|(p, (_, c))| format!("{} {c}", p.name()))
             .collect::<Vec<_>>()
             .join(", ")
     );

@@ -150,9 +150,13 @@ pub fn plot_training(log: &[LogEntry], path: &Path) -> Result<(), IoError> {
     c.save(path)
 }
 
-/// Colours of the speed-against-error curves, in the order of the series.
-pub const SERIES_COLOURS: [[u8; 3]; 4] =
-    [[200, 40, 40], [40, 80, 200], [30, 150, 60], [150, 60, 170]];
+/// Colours of the speed-against-error curves and their names, in the order of the series.
+pub const SERIES_COLOURS: [([u8; 3], &str); 4] = [
+    ([200, 40, 40], "red"),
+    ([40, 80, 200], "blue"),
+    ([30, 150, 60], "green"),
+    ([150, 60, 170], "purple"),
+];
 
 /// One preset's test PSNR over a run: (iteration, training seconds, dB) per evaluation.
 pub type SpeedSeries = Vec<(usize, f64, f64)>;
@@ -177,7 +181,7 @@ pub fn plot_speed_error(series: &[SpeedSeries], path: &Path) -> Result<(), IoErr
             ]
         })
         .collect();
-    let colour = |i: usize| SERIES_COLOURS[i % SERIES_COLOURS.len()];
+    let colour = |i: usize| SERIES_COLOURS[i % SERIES_COLOURS.len()].0;
     let by_it: Vec<Curve> = cols
         .iter()
         .enumerate()
@@ -243,8 +247,8 @@ mod tests {
         let img = image::open(&p).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), (2 * W, H));
         let has = |c: [u8; 3]| img.pixels().any(|p| p.0 == c);
-        assert!(has(SERIES_COLOURS[0]) && has(SERIES_COLOURS[1]));
-        assert!(!has(SERIES_COLOURS[2]), "only two series were given");
+        assert!(has(SERIES_COLOURS[0].0) && has(SERIES_COLOURS[1].0));
+        assert!(!has(SERIES_COLOURS[2].0), "only two series were given");
         plot_speed_error(&[a], &p).unwrap();
         let e = plot_speed_error(&[Vec::new()], &p).unwrap_err().to_string();
         assert!(e.contains("speed.png"), "{e}");
