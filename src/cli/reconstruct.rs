@@ -178,7 +178,7 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
         );
     }
     let cfg = config(a);
-    let (train, test) = load(a, &cfg)?;
+    let (train, test) = load(a, &cfg, max_side(&a.common))?;
     let times: Vec<f32> = train.iter().map(|v| v.time).collect();
     let duration = clip_duration(&a.common.dataset, &times, a.common.duration)?;
     std::fs::create_dir_all(&a.common.out)
@@ -224,16 +224,19 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
     })
 }
 
+/// The longer image side a preset trains at unless `--max-side` says otherwise.
+fn max_side(c: &Common) -> u32 {
+    c.max_side.unwrap_or(if c.quick { 100 } else { 200 })
+}
+
 /// The training views and the test views (test split, else val; none when neither has
-/// frames) of `a`'s dataset, at the preset's image size.
-fn load(a: &Args, cfg: &TrainConfig) -> anyhow::Result<(Vec<View>, Vec<View>)> {
+/// frames) of `a`'s dataset, the training views at the preset's image size and the test
+/// views downscaled to at most `test_side`.
+fn load(a: &Args, cfg: &TrainConfig, test_side: u32) -> anyhow::Result<(Vec<View>, Vec<View>)> {
     let ds = dnerf::read(&a.common.dataset)
         .with_context(|| format!("{}: cannot read the dataset", a.common.dataset.display()))?;
-    let max_side = a
-        .common
-        .max_side
-        .unwrap_or(if a.common.quick { 100 } else { 200 });
-    let factor = factor_for(ds.width.max(ds.height), max_side);
+    let side = ds.width.max(ds.height);
+    let factor = factor_for(side, max_side(&a.common));
     let train = load_views(&ds, "train", factor, cfg.background, true).with_context(|| {
         format!(
             "{}: cannot load the training frames",
@@ -248,6 +251,7 @@ fn load(a: &Args, cfg: &TrainConfig) -> anyhow::Result<(Vec<View>, Vec<View>)> {
     let test = if ds.split(test_split).is_empty() {
         Vec::new()
     } else {
+        let factor = factor_for(side, test_side);
         load_views(&ds, test_split, factor, cfg.background, false).with_context(|| {
             format!(
                 "{}: cannot load the {test_split} frames",
@@ -410,6 +414,11 @@ pub struct ReconBenchArgs {
     /// Random seed (as `riggs reconstruct --seed`).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Longer side of the test views every preset is evaluated on (0: full size), so that
+    /// presets that train at different sizes are compared on the same images (`riggs
+    /// reconstruct` tests at its training size: 100 quick, 200 default).
+    #[arg(long, value_name = "PX", default_value_t = 200)]
+    pub test_side: u32,
     /// Output folder: bench-recon.png (test PSNR against iterations and seconds, one colour
     /// per preset in the order given: red, blue), bench-recon.json, and data/ for the
     /// synthetic dataset.
@@ -482,7 +491,7 @@ pub fn bench_recon(a: ReconBenchArgs) -> anyhow::Result<()> {
             json: false,
         };
         let cfg = config(&args);
-        let (train, test) = load(&args, &cfg)?;
+        let (train, test) = load(&args, &cfg, a.test_side)?;
         anyhow::ensure!(
             !test.is_empty(),
             "{}: no test or val frames to evaluate",
