@@ -9,25 +9,22 @@ fn bench_rig_prints_a_row_per_case_and_writes_the_plot() {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     let plot = d.join("bench.png");
-    let out = Command::new(env!("CARGO_BIN_EXE_riggs"))
-        .args([
-            "bench",
-            "rig",
-            "--elements",
-            "160",
-            "--frames",
-            "6,12",
-            "--iters",
-            "1",
-            "--split-rounds",
-            "0",
-            "--assets",
-            "false",
-            "--plot",
-        ])
-        .arg(&plot)
-        .output()
-        .unwrap();
+    let out = riggs(&[
+        "bench",
+        "rig",
+        "--elements",
+        "160",
+        "--frames",
+        "6,12",
+        "--iters",
+        "1",
+        "--split-rounds",
+        "0",
+        "--assets",
+        "false",
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
