@@ -40,7 +40,7 @@ fn dataset_reads_back_through_the_dnerf_and_ground_truth_readers() {
     assert_eq!(synth::dataset::image_count(&opt), 15);
     assert_eq!((s.joints, s.moving_joints), (8, 6));
 
-    let ds = dnerf::read(&d).unwrap();
+    let ds = dnerf::read(&d, riggs::scene::up::UpChoice::Auto).unwrap();
     assert_eq!((ds.width, ds.height), (40, 40));
     let train = ds.split("train");
     assert_eq!(train.len(), 12);
@@ -155,7 +155,7 @@ fn cli_lists_the_zoo_writes_a_dataset_and_fails_cleanly() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("8 joints"));
-    assert_eq!(dnerf::read(&d).unwrap().split("train").len(), 4);
+    assert_eq!(dnerf::read(&d, riggs::scene::up::UpChoice::Auto).unwrap().split("train").len(), 4);
     std::fs::remove_dir_all(&d).unwrap();
     for (args, needle) in [
         (

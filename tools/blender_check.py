@@ -5,8 +5,11 @@ at given frames, converted back to glTF axes.
     python tools/blender_check.py FILE.glb --frames 0,12,24 --out OUT.json
 
 OUT.json: {"fps", "frame_offset", "bones", "actions": [{"name", "keys"}],
-           "frames": [F], "times": [F seconds], "positions": [F][V][3]}
+           "frames": [F], "times": [F seconds], "positions": [F][V][3],
+           "blender_extent": [F][3], "bone_heads_blender": [F][B][3]}
 Blender is Z up: a glTF (x, y, z) arrives as (x, -z, y); positions are rotated back.
+blender_extent (the evaluated mesh's bounding-box size) and bone_heads_blender (every
+armature's pose-bone heads) stay in Blender's own axes, to check what stands up there.
 Times are (frame - frame_offset) / fps, where frame_offset is the first frame of the
 imported action (the importer puts the clip's t = 0 there).
 """
@@ -48,7 +51,7 @@ def main() -> int:
         actions.append({"name": act.name, "keys": keys})
     offset = first if first is not None else 0.0
     frames = [float(f) for f in a.frames.split(",")]
-    positions = []
+    positions, extents, heads = [], [], []
     for f in frames:
         scene.frame_set(int(f // 1), subframe=f - int(f // 1))
         dg = bpy.context.evaluated_depsgraph_get()
@@ -62,6 +65,9 @@ def main() -> int:
                 pts.append([p.x, p.z, -p.y])
             ev.to_mesh_clear()
         positions.append(pts)
+        native = [[p[0], -p[2], p[1]] for p in pts]
+        extents.append([max(c) - min(c) for c in zip(*native)] if native else [0.0, 0.0, 0.0])
+        heads.append([list(arm.matrix_world @ pb.head) for arm in arms for pb in arm.pose.bones])
     out = {
         "fps": fps,
         "frame_offset": offset,
@@ -70,6 +76,8 @@ def main() -> int:
         "frames": frames,
         "times": [(f - offset) / fps for f in frames],
         "positions": positions,
+        "blender_extent": extents,
+        "bone_heads_blender": heads,
     }
     with open(a.out, "w") as fh:
         json.dump(out, fh)

@@ -374,6 +374,7 @@ mod tests {
             gaussians: None,
             ground_truth: None,
             source: "test".into(),
+            world: crate::scene::up::WorldUp::unchanged(),
         };
         (asset, motion)
     }

@@ -47,7 +47,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             g,
             &LoadOptions {
                 fps: a.fps,
-                clip: None,
+                ..LoadOptions::default()
             },
         )?;
         let gt = motion

@@ -154,7 +154,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         (Some(p), Some(n)) => {
             let opt = riggs::io::LoadOptions {
                 fps: a.detail_fps,
-                clip: None,
+                ..riggs::io::LoadOptions::default()
             };
             let m = riggs::io::load_motion(p, &opt)
                 .with_context(|| format!("--detail-from {}", p.display()))?;

@@ -14,11 +14,14 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Up axis of a dataset's world (auto: read off the cameras; x, y, z, -x, -y, -z).
+    #[arg(long, default_value = "auto", allow_hyphen_values = true)]
+    pub up: riggs::scene::up::UpChoice,
 }
 
 /// Runs `riggs info`.
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let v = describe(&a.path).with_context(|| format!("cannot describe {}", a.path.display()))?;
+    let v = describe(&a.path, a.up).with_context(|| format!("cannot describe {}", a.path.display()))?;
     let mut text = String::new();
     if a.json {
         text = serde_json::to_string_pretty(&v)? + "\n";
@@ -55,7 +58,7 @@ fn print_text(v: &Value, indent: usize, out: &mut String) {
     }
 }
 
-fn describe(p: &Path) -> anyhow::Result<Value> {
+fn describe(p: &Path, up: riggs::scene::up::UpChoice) -> anyhow::Result<Value> {
     let ext = riggs::io::extension(p);
     if p.is_file() {
         return match ext.as_deref() {
@@ -103,7 +106,7 @@ fn describe(p: &Path) -> anyhow::Result<Value> {
     let mut out = serde_json::Map::new();
     // exists(), not is_file(): a split file that cannot be read must be reported, not skipped.
     if p.join("transforms_train.json").exists() || p.join("transforms.json").exists() {
-        let ds = dnerf::read(p)?;
+        let ds = dnerf::read(p, up)?;
         let splits: serde_json::Map<String, Value> = ds
             .splits
             .iter()
@@ -117,6 +120,8 @@ fn describe(p: &Path) -> anyhow::Result<Value> {
             json!(ds.splits.iter().map(|(_, f)| f.len()).sum::<usize>()),
         );
         out.insert("splits".into(), Value::Object(splits));
+        out.insert("up".into(), ds.world.to_json());
+        out.insert("up_description".into(), json!(ds.world.describe()));
     }
     for gt_dir in [p.to_path_buf(), p.join("gt")] {
         if gt_dir.join(ground_truth::JSON_NAME).is_file() {

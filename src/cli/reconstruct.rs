@@ -58,6 +58,11 @@ pub struct Common {
     /// settings repeat a run exactly; other seeds show how much a result owes to chance.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Up axis of the dataset's world: auto reads it off the cameras (the mean of their
+    /// image-up vectors, snapped to an axis within 25 degrees); x, y, z, -x, -y or -z force
+    /// one. Everything riggs writes is turned to +Y up (glTF's).
+    #[arg(long, default_value = "auto", allow_hyphen_values = true)]
+    pub up: riggs::scene::up::UpChoice,
     /// Carve the initial hull from the views of the clip's first N times (0: every view).
     /// Default: the first 13 times, or every view when that hull covers its silhouettes
     /// better (recon.json's "hull" says which).
@@ -138,6 +143,8 @@ pub struct Outcome {
     pub seconds: f64,
     /// The clip length.
     pub duration: Duration,
+    /// How the dataset's world was turned upright.
+    pub world: riggs::scene::up::WorldUp,
 }
 
 /// Settings of a preset after the overrides.
@@ -178,7 +185,10 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
         );
     }
     let cfg = config(a);
-    let (train, test) = load(a, &cfg, max_side(&a.common))?;
+    let (train, test, world) = load(a, &cfg, max_side(&a.common))?;
+    if !a.json {
+        eprintln!("up axis: {}", world.describe());
+    }
     let times: Vec<f32> = train.iter().map(|v| v.time).collect();
     let duration = clip_duration(&a.common.dataset, &times, a.common.duration)?;
     std::fs::create_dir_all(&a.common.out)
@@ -196,7 +206,7 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
     } else {
         evaluate(&trainer.model, &test, cfg.background)?
     };
-    write_outputs(&a.common.out, &trainer, &test, psnr, ssim, duration)?;
+    write_outputs(&a.common.out, &trainer, &test, psnr, ssim, duration, &world)?;
     let seconds = trainer.seconds;
     if test.is_empty() {
         eprintln!("note: the dataset has no test or val frames: no test PSNR or SSIM");
@@ -221,6 +231,7 @@ pub fn reconstruct(a: &Args) -> anyhow::Result<Outcome> {
         ssim,
         seconds,
         duration,
+        world,
     })
 }
 
@@ -231,9 +242,13 @@ fn max_side(c: &Common) -> u32 {
 
 /// The training views and the test views (test split, else val; none when neither has
 /// frames) of `a`'s dataset, the training views at the preset's image size and the test
-/// views downscaled to at most `test_side`.
-fn load(a: &Args, cfg: &TrainConfig, test_side: u32) -> anyhow::Result<(Vec<View>, Vec<View>)> {
-    let ds = dnerf::read(&a.common.dataset)
+/// views downscaled to at most `test_side`, with how the dataset's world was turned upright.
+fn load(
+    a: &Args,
+    cfg: &TrainConfig,
+    test_side: u32,
+) -> anyhow::Result<(Vec<View>, Vec<View>, riggs::scene::up::WorldUp)> {
+    let ds = dnerf::read(&a.common.dataset, a.common.up)
         .with_context(|| format!("{}: cannot read the dataset", a.common.dataset.display()))?;
     let side = ds.width.max(ds.height);
     let factor = factor_for(side, max_side(&a.common));
@@ -259,7 +274,7 @@ fn load(a: &Args, cfg: &TrainConfig, test_side: u32) -> anyhow::Result<(Vec<View
             )
         })?
     };
-    Ok((train, test))
+    Ok((train, test, ds.world))
 }
 
 fn write_outputs(
@@ -269,6 +284,7 @@ fn write_outputs(
     psnr: f64,
     ssim: f64,
     duration: Duration,
+    world: &riggs::scene::up::WorldUp,
 ) -> anyhow::Result<()> {
     let bg = tr.config.background;
     for (i, v) in test.iter().take(3).enumerate() {
@@ -302,6 +318,7 @@ fn write_outputs(
         "nodes": tr.model.nodes.len(),
         "duration_seconds": duration.seconds,
         "duration_source": duration.source,
+        "up": world.to_json(),
         "config": tr.config,
         "hull": tr.hull,
         "log": tr.log,
@@ -459,6 +476,7 @@ pub fn bench_recon(a: ReconBenchArgs) -> anyhow::Result<()> {
                 seed: 0,
                 samples: 3,
                 bvh: PathBuf::from(riggs::synth::DEFAULT_BVH),
+                up: glam::DVec3::Y,
                 out: Some(dir.clone()),
                 list: false,
             })?;
@@ -486,12 +504,13 @@ pub fn bench_recon(a: ReconBenchArgs) -> anyhow::Result<()> {
                 random_background: false,
                 seed: a.seed,
                 hull_times: None,
+                up: riggs::scene::up::UpChoice::Auto,
             },
             checkpoint_every: 0,
             json: false,
         };
         let cfg = config(&args);
-        let (train, test) = load(&args, &cfg, a.test_side)?;
+        let (train, test, _) = load(&args, &cfg, a.test_side)?;
         anyhow::ensure!(
             !test.is_empty(),
             "{}: no test or val frames to evaluate",

@@ -26,6 +26,10 @@ pub struct Args {
     /// glTF clip by name or index.
     #[arg(long)]
     pub clip: Option<String>,
+    /// Up axis of a dataset with cameras (auto: read off the cameras; x, y, z, -x, -y, -z).
+    /// The rig is written Y up. Inputs without cameras keep their own axes.
+    #[arg(long, default_value = "auto", allow_hyphen_values = true)]
+    pub up: riggs::scene::up::UpChoice,
     /// Print the metrics as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -79,6 +83,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         &LoadOptions {
             fps: a.fps,
             clip: a.clip.clone(),
+            up: a.up,
         },
     )?;
     let mut o = RigOptions::default();

@@ -140,7 +140,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut gt_note = None;
     if gt_dir.is_dir() {
         match riggs::io::ground_truth::read(&gt_dir) {
-            Ok(gt) if gt.sequence.frames() == times.len() => {
+            Ok(mut gt) if gt.sequence.frames() == times.len() => {
+                // The truth is in the dataset's world; the rig in riggs' (Y up).
+                gt.turn(&rec.world);
                 compare_ground_truth(&rig, &gt, Some(&res.nodes), &mut metrics)
                     .with_context(|| format!("{}: ground truth", gt_dir.display()))?;
             }
@@ -158,7 +160,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if metrics.cd_j2j_pct.is_none() && joints_json.is_file() {
         // A Blender-rendered video (CesiumMan): joint heads in the cameras' world space, taken
         // from the training frame nearest the rig's rest time.
-        let jg = riggs::recon::joints_gt::read(&joints_json)?;
+        let mut jg = riggs::recon::joints_gt::read(&joints_json)?;
+        jg.turn(&rec.world);
         let rest_time = times[rig.rest_frame.min(times.len() - 1)];
         match jg.compare(
             "train",
@@ -244,6 +247,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "gaussians": model.gaussians.len(),
         "duration_seconds": duration.seconds,
         "duration_source": duration.source,
+        "up": rec.world.to_json(),
         "psnr_skinned_before_finetune": finite(ps0),
         "ssim_skinned_before_finetune": finite(ss0),
         "finetune": ft,

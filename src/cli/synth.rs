@@ -40,12 +40,34 @@ pub struct Args {
     /// BVH clip driving the walker.
     #[arg(long, value_name = "PATH", default_value = synth::DEFAULT_BVH)]
     pub bvh: PathBuf,
+    /// Up direction of the written world: an axis (y, z, -x, ...) or three numbers "x,y,z"
+    /// (a tilted capture). y is the zoo's own; z writes it as a Blender scene would.
+    #[arg(long, value_name = "AXIS|X,Y,Z", default_value = "y", value_parser = parse_direction, allow_hyphen_values = true)]
+    pub up: glam::DVec3,
     /// Output dataset folder.
     #[arg(long, value_name = "DIR", required_unless_present = "list")]
     pub out: Option<PathBuf>,
     /// Print the creature zoo and exit.
     #[arg(long)]
     pub list: bool,
+}
+
+/// An axis name or three comma-separated numbers.
+fn parse_direction(s: &str) -> Result<glam::DVec3, String> {
+    if let Ok(a) = s.parse::<riggs::scene::up::Axis>() {
+        return Ok(a.vector());
+    }
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{s:?} is neither an axis (x, y, z, -x, -y, -z) nor three numbers x,y,z"))?;
+    match v[..] {
+        [x, y, z] if (x * x + y * y + z * z).sqrt() > 1e-6 && [x, y, z].iter().all(|c| c.is_finite()) => {
+            Ok(glam::DVec3::new(x, y, z))
+        }
+        _ => Err(format!("{s:?}: want three finite numbers, not all zero")),
+    }
 }
 
 /// Background colours.
@@ -78,6 +100,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         },
         seed: a.seed,
         samples: a.samples,
+        world_up: a.up,
     };
     let bar = riggs::progress::bar(synth::dataset::image_count(&opt) as u64, &a.creature);
     let s = synth::write(&out, &creature, &opt, &|| bar.inc(1)).with_context(|| {

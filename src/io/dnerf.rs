@@ -4,6 +4,7 @@
 //! `fl_x`/`fl_y`/`cx`/`cy`. Images are RGBA PNGs.
 
 use super::IoError;
+use crate::scene::up::{UpChoice, WorldUp};
 use crate::scene::Camera;
 use serde_json::Value;
 use std::path::{Component, Path, PathBuf};
@@ -33,6 +34,9 @@ pub struct Dataset {
     pub width: u32,
     /// Image height shared by every frame.
     pub height: u32,
+    /// The file's world up and the rotation already applied to every camera: the cameras
+    /// above are in riggs' world (+Y up).
+    pub world: WorldUp,
 }
 
 impl Dataset {
@@ -56,8 +60,10 @@ pub struct RgbaImage {
     pub pixels: Vec<[f32; 4]>,
 }
 
-/// Reads a dataset folder: D-NeRF split files when present, else nerfstudio `transforms.json`.
-pub fn read(root: &Path) -> Result<Dataset, IoError> {
+/// Reads a dataset folder: D-NeRF split files when present, else nerfstudio `transforms.json`,
+/// and turns its world upright: the up axis is `up`, or read off the cameras of every split
+/// ([`WorldUp::from_cameras`]).
+pub fn read(root: &Path, up: UpChoice) -> Result<Dataset, IoError> {
     if !root.is_dir() {
         return Err(IoError::format(
             root,
@@ -65,14 +71,14 @@ pub fn read(root: &Path) -> Result<Dataset, IoError> {
             "not a dataset folder (expected transforms_train.json or transforms.json inside)",
         ));
     }
-    let mut splits = Vec::new();
+    let mut raw = Vec::new();
     for name in ["train", "val", "test"] {
         let p = root.join(format!("transforms_{name}.json"));
         if p.exists() {
-            splits.push((name.to_string(), read_split(root, &p)?));
+            raw.push((name.to_string(), read_split(root, &p)?));
         }
     }
-    if splits.is_empty() {
+    if raw.is_empty() {
         let p = root.join("transforms.json");
         if !p.exists() {
             return Err(IoError::format(
@@ -81,8 +87,28 @@ pub fn read(root: &Path) -> Result<Dataset, IoError> {
                 "no transforms_train.json or transforms.json",
             ));
         }
-        splits.push(("train".to_string(), read_split(root, &p)?));
+        raw.push(("train".to_string(), read_split(root, &p)?));
     }
+    // Turned upright in f64 from the files' own digits, then rounded once: a world written
+    // tilted reads back as the same cameras as the world written upright.
+    let cams: Vec<glam::DMat4> = raw
+        .iter()
+        .flat_map(|(_, f)| f.iter().map(|(_, m)| *m))
+        .collect();
+    let world = WorldUp::choose(up, &cams);
+    let splits: Vec<(String, Vec<Frame>)> = raw
+        .into_iter()
+        .map(|(name, frames)| {
+            let frames = frames
+                .into_iter()
+                .map(|(mut f, m)| {
+                    f.camera.cam_to_world = world.camera(m).as_mat4();
+                    f
+                })
+                .collect();
+            (name, frames)
+        })
+        .collect();
     let (mut width, mut height) = (0, 0);
     for (_, frames) in &splits {
         for f in frames {
@@ -108,10 +134,13 @@ pub fn read(root: &Path) -> Result<Dataset, IoError> {
         splits,
         width,
         height,
+        world,
     })
 }
 
-fn read_split(root: &Path, path: &Path) -> Result<Vec<Frame>, IoError> {
+/// The frames of one split file, each with its camera-to-world transform in f64 as written
+/// (the frame's own camera holds it rounded, not yet turned upright).
+fn read_split(root: &Path, path: &Path) -> Result<Vec<(Frame, glam::DMat4)>, IoError> {
     let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
     let json: Value = serde_json::from_str(&text).map_err(|e| {
         IoError::format(
@@ -158,8 +187,9 @@ fn read_split(root: &Path, path: &Path) -> Result<Vec<Frame>, IoError> {
             ));
         }
         prev_time = time;
-        let m = read_matrix(fr.get("transform_matrix"))
+        let m64 = read_matrix(fr.get("transform_matrix"))
             .map_err(|p| IoError::format(path, place("transform_matrix"), p))?;
+        let m = m64.as_mat4();
         let camera = if let Some(ax) = num(&json, "camera_angle_x") {
             if !(ax > 0.0 && ax < std::f64::consts::PI) {
                 return Err(IoError::format(
@@ -195,11 +225,14 @@ fn read_split(root: &Path, path: &Path) -> Result<Vec<Frame>, IoError> {
                 cam_to_world: m,
             }
         };
-        out.push(Frame {
-            image,
-            time,
-            camera,
-        });
+        out.push((
+            Frame {
+                image,
+                time,
+                camera,
+            },
+            m64,
+        ));
     }
     Ok(out)
 }
@@ -230,14 +263,14 @@ fn resolve_image(root: &Path, rel: &str) -> Result<PathBuf, String> {
     ))
 }
 
-fn read_matrix(v: Option<&Value>) -> Result<glam::Mat4, String> {
+fn read_matrix(v: Option<&Value>) -> Result<glam::DMat4, String> {
     let rows = v
         .and_then(Value::as_array)
         .ok_or("missing or not a 4x4 array")?;
     if rows.len() != 4 {
         return Err(format!("{} rows, want 4", rows.len()));
     }
-    let mut m = [[0f32; 4]; 4];
+    let mut m = [[0f64; 4]; 4];
     for (r, row) in rows.iter().enumerate() {
         let row = row
             .as_array()
@@ -250,12 +283,12 @@ fn read_matrix(v: Option<&Value>) -> Result<glam::Mat4, String> {
             if !x.is_finite() {
                 return Err(format!("row {r} column {c} is not finite"));
             }
-            m[r][c] = x as f32;
+            m[r][c] = x;
         }
     }
     // JSON rows -> glam columns.
-    let mat = glam::Mat4::from_cols_array_2d(&m).transpose();
-    let rot = glam::Mat3::from_mat4(mat);
+    let mat = glam::DMat4::from_cols_array_2d(&m).transpose();
+    let rot = glam::DMat3::from_mat4(mat);
     let det = rot.determinant();
     if !(det.abs() > 1e-6) {
         return Err(format!("the rotation part is singular (determinant {det})"));
@@ -334,8 +367,8 @@ pub struct FrameOut<'a> {
     pub file_path: &'a str,
     /// Normalised time in [0, 1].
     pub time: f32,
-    /// Camera-to-world transform.
-    pub cam_to_world: glam::Mat4,
+    /// Camera-to-world transform (f64: a world turned on writing keeps its digits).
+    pub cam_to_world: glam::DMat4,
 }
 
 /// Writes `transforms_{split}.json` in the D-NeRF layout (matrices as JSON rows).
@@ -348,7 +381,21 @@ pub fn write_split(
     let frames: Vec<Value> = frames
         .iter()
         .map(|f| {
-            let rows = f.cam_to_world.transpose().to_cols_array_2d();
+            // Values that are f32 print as such ("0.3", not "0.30000001192092896").
+            let num = |x: f64| {
+                if (x as f32) as f64 == x {
+                    serde_json::json!(x as f32)
+                } else {
+                    serde_json::json!(x)
+                }
+            };
+            let rows: Vec<Vec<Value>> = f
+                .cam_to_world
+                .transpose()
+                .to_cols_array_2d()
+                .iter()
+                .map(|r| r.iter().map(|&x| num(x)).collect())
+                .collect();
             serde_json::json!({"file_path": f.file_path, "time": f.time, "transform_matrix": rows})
         })
         .collect();
@@ -393,16 +440,16 @@ mod tests {
             FrameOut {
                 file_path: "./train/r_000",
                 time: 0.0,
-                cam_to_world: cam(3.0),
+                cam_to_world: cam(3.0).as_dmat4(),
             },
             FrameOut {
                 file_path: "./train/r_001",
                 time: 1.0,
-                cam_to_world: cam(4.0),
+                cam_to_world: cam(4.0).as_dmat4(),
             },
         ];
         write_split(&d, "train", 0.69, &frames).unwrap();
-        let ds = read(&d).unwrap();
+        let ds = read(&d, UpChoice::Auto).unwrap();
         assert_eq!((ds.width, ds.height), (8, 6));
         let f = ds.split("train");
         assert_eq!(f.len(), 2);
@@ -421,7 +468,7 @@ mod tests {
         let json = r#"{"fl_x": 100, "fl_y": 90, "cx": 2.5, "cy": 1.5,
             "frames": [{"file_path": "train/a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]}]}"#;
         std::fs::write(d.join("transforms.json"), json).unwrap();
-        let ds = read(&d).unwrap();
+        let ds = read(&d, UpChoice::Auto).unwrap();
         let c = &ds.split("train")[0].camera;
         assert_eq!((c.fx, c.fy, c.cx, c.cy), (100.0, 90.0, 2.5, 1.5));
         assert_eq!(c.position(), glam::Vec3::new(0.0, 0.0, 2.0));
@@ -437,7 +484,7 @@ mod tests {
             format!(r#"{{"camera_angle_x": 0.7, "frames": {frames_json}}}"#),
         )
         .unwrap();
-        let e = read(&d).unwrap_err().to_string();
+        let e = read(&d, UpChoice::Auto).unwrap_err().to_string();
         assert!(e.contains(needle), "{name}: {e}");
         std::fs::remove_dir_all(&d).unwrap();
     }
@@ -493,7 +540,7 @@ mod tests {
     fn malformed_json_names_line() {
         let d = tmp("json");
         std::fs::write(d.join("transforms_train.json"), "{\n \"frames\": [").unwrap();
-        let e = read(&d).unwrap_err().to_string();
+        let e = read(&d, UpChoice::Auto).unwrap_err().to_string();
         assert!(
             e.contains("transforms_train.json") && e.contains("line 2"),
             "{e}"

@@ -1,7 +1,8 @@
 //! One entry point for every deforming input: detects the format of a path and returns
 //! the motion it holds (elements over time), with ground truth when the input has a rig.
 
-use super::{gaussian_ply, gltf, ground_truth, mesh_seq, IoError};
+use super::{dnerf, gaussian_ply, gltf, ground_truth, mesh_seq, IoError};
+use crate::scene::up::{UpChoice, WorldUp};
 use crate::scene::{Gaussians, GroundTruth, Sequence};
 use std::path::Path;
 
@@ -16,6 +17,9 @@ pub struct Motion {
     pub ground_truth: Option<GroundTruth>,
     /// What the input was, for reports ("gltf", "ground_truth", "mesh_sequence", "gaussians").
     pub source: String,
+    /// How the input's world was turned upright (inputs with cameras; the others keep their
+    /// own axes).
+    pub world: WorldUp,
 }
 
 /// Options for inputs that need a sampling rate or a clip.
@@ -25,6 +29,9 @@ pub struct LoadOptions {
     pub fps: f32,
     /// glTF clip by name or index; the first when None.
     pub clip: Option<String>,
+    /// Up axis of inputs with cameras (a dataset with ground truth); an axis given for an
+    /// input without cameras is refused.
+    pub up: UpChoice,
 }
 
 impl Default for LoadOptions {
@@ -32,7 +39,33 @@ impl Default for LoadOptions {
         LoadOptions {
             fps: 24.0,
             clip: None,
+            up: UpChoice::Auto,
         }
+    }
+}
+
+/// The cameras' up axis of the dataset holding ground-truth folder `gt_dir` (the folder
+/// itself, or the one above it, with transforms files); None when neither has cameras.
+fn dataset_up(gt_dir: &Path, up: UpChoice) -> Result<Option<WorldUp>, IoError> {
+    let has_cameras =
+        |d: &Path| d.join("transforms_train.json").exists() || d.join("transforms.json").exists();
+    let dir = [Some(gt_dir), gt_dir.parent()]
+        .into_iter()
+        .flatten()
+        .find(|d| has_cameras(d));
+    dir.map(|d| dnerf::read(d, up).map(|ds| ds.world))
+        .transpose()
+}
+
+/// Refuses `--up` for an input without cameras, whose axes riggs keeps.
+fn no_cameras(path: &Path, up: UpChoice) -> Result<WorldUp, IoError> {
+    match up {
+        UpChoice::Auto => Ok(WorldUp::unchanged()),
+        UpChoice::Axis(a) => Err(IoError::format(
+            path,
+            "up axis",
+            format!("--up {a} applies to inputs with cameras; this input keeps its own axes (turn the asset on export with `riggs export --up {a}`)"),
+        )),
     }
 }
 
@@ -55,6 +88,7 @@ pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
                     gaussians: None,
                     ground_truth: Some(gt),
                     source: "gltf".into(),
+                    world: no_cameras(path, opt.up)?,
                 })
             }
             Some("ply") => {
@@ -67,6 +101,7 @@ pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
                     gaussians: Some(g),
                     ground_truth: None,
                     source: "gaussians".into(),
+                    world: no_cameras(path, opt.up)?,
                 })
             }
             _ => Err(IoError::format(
@@ -81,12 +116,18 @@ pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
     }
     for gt_dir in [path.to_path_buf(), path.join("gt")] {
         if gt_dir.join(ground_truth::JSON_NAME).is_file() {
-            let gt = ground_truth::read(&gt_dir)?;
+            let mut gt = ground_truth::read(&gt_dir)?;
+            let world = match dataset_up(&gt_dir, opt.up)? {
+                Some(w) => w,
+                None => no_cameras(path, opt.up)?,
+            };
+            gt.turn(&world);
             return Ok(Motion {
                 sequence: gt.sequence.clone(),
                 gaussians: None,
                 ground_truth: Some(gt),
                 source: "ground_truth".into(),
+                world,
             });
         }
     }
@@ -107,6 +148,7 @@ pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
                 gaussians: Some(g),
                 ground_truth: None,
                 source: "gaussians".into(),
+                world: no_cameras(path, opt.up)?,
             });
         }
     }
@@ -116,5 +158,6 @@ pub fn load_motion(path: &Path, opt: &LoadOptions) -> Result<Motion, IoError> {
         gaussians: None,
         ground_truth: None,
         source: "mesh_sequence".into(),
+        world: no_cameras(path, opt.up)?,
     })
 }

@@ -161,6 +161,19 @@ pub fn read(path: &Path) -> Result<JointsGt, IoError> {
 }
 
 impl JointsGt {
+    /// The same heads in riggs' world, turned by the dataset's `world` rotation (its
+    /// cameras were turned by it on load).
+    pub fn turn(&mut self, world: &crate::scene::up::WorldUp) {
+        if world.is_identity() {
+            return;
+        }
+        for s in self.splits.values_mut() {
+            for p in s.heads.iter_mut().flatten() {
+                *p = world.point(*p);
+            }
+        }
+    }
+
     /// The joint heads of `split` at the frame whose time is nearest `time`.
     pub fn heads_near(&self, split: &str, time: f32) -> Option<&[[f32; 3]]> {
         let s = self.splits.get(split)?;

@@ -17,6 +17,29 @@ pub struct GroundTruth {
 }
 
 impl GroundTruth {
+    /// The same truth in riggs' world: every position, rest joint and skinning matrix
+    /// turned by `world`'s rotation (a no-op when it is the identity, so Y-up data stays
+    /// bit for bit).
+    pub fn turn(&mut self, world: &super::up::WorldUp) {
+        if world.is_identity() {
+            return;
+        }
+        for p in self
+            .sequence
+            .positions
+            .iter_mut()
+            .chain(&mut self.joint_positions)
+            .chain(&mut self.skeleton.rest)
+        {
+            *p = world.point(*p);
+        }
+        for m in &mut self.joint_transforms {
+            *m = world
+                .world_map(glam::Mat4::from_cols_array(m))
+                .to_cols_array();
+        }
+    }
+
     /// Joints whose skinning transform changes relative to their parent's over the capture
     /// (the root counts when it moves at all): the joints a rig needs.
     pub fn moving_joints(&self, tol: f32) -> usize {

@@ -9,6 +9,7 @@ mod ground_truth;
 mod sequence;
 mod skeleton;
 mod skinning;
+pub mod up;
 
 pub use animation::Animation;
 pub use camera::Camera;

@@ -7,6 +7,7 @@ use super::creature::{train_times, Creature};
 use super::raster::{render, RasterOptions};
 use super::SynthError;
 use crate::io::dnerf::{self, FrameOut, RgbaImage};
+use crate::scene::up::{UpSource, WorldUp};
 use crate::scene::Camera;
 use glam::Vec3;
 use rayon::prelude::*;
@@ -54,6 +55,9 @@ pub struct DatasetOptions {
     pub seed: u64,
     /// Supersampling per axis (1 = none).
     pub samples: u32,
+    /// The written world's up direction: +Y is the zoo's own; +Z writes it as a Blender
+    /// scene would. Cameras and ground truth are turned together, so the images are the same.
+    pub world_up: glam::DVec3,
 }
 
 impl Default for DatasetOptions {
@@ -65,6 +69,7 @@ impl Default for DatasetOptions {
             background: Background::White,
             seed: 0,
             samples: 3,
+            world_up: glam::DVec3::Y,
         }
     }
 }
@@ -111,7 +116,9 @@ pub fn write(
     tick: &(dyn Fn() + Sync),
 ) -> Result<Summary, SynthError> {
     check(opt)?;
-    let gt = creature.ground_truth(opt.frames)?;
+    let mut gt = creature.ground_truth(opt.frames)?;
+    // riggs' world (+Y up) -> the written one.
+    let world = WorldUp::from_direction(opt.world_up, UpSource::Flag).inverse();
     let jobs = plan(opt);
     let posed: Vec<Vec<Vec3>> = jobs.par_iter().map(|j| creature.vertices_at(j.u)).collect();
     // Frame every view alike: one look-at centre and one distance for all cameras.
@@ -129,19 +136,17 @@ pub fn write(
         }
     }
     let distance = distance.max(1e-3);
-    let camera = |j: &Job| {
-        let mut c = Camera::look_at(
-            opt.size,
-            opt.size,
-            CAMERA_ANGLE_X,
-            centre + j.dir * distance,
-            centre,
-            Vec3::Y,
-        );
-        // The inverse in look_at leaves rounding noise in the last row; readers (and the
-        // D-NeRF convention) want it exactly (0, 0, 0, 1).
-        let m = &mut c.cam_to_world;
+    // In f64, so that a camera's image-right vector is horizontal to the last digit: a world
+    // written tilted then reads back upright as exactly the cameras it was rendered with.
+    let cam_to_world = |j: &Job| {
+        let (eye, target) = ((centre + j.dir * distance).as_dvec3(), centre.as_dvec3());
+        let mut m = glam::DMat4::look_at_rh(eye, target, glam::DVec3::Y).inverse();
         (m.x_axis.w, m.y_axis.w, m.z_axis.w, m.w_axis.w) = (0.0, 0.0, 0.0, 1.0);
+        m
+    };
+    let camera = |j: &Job| {
+        let mut c = Camera::from_fov_x(opt.size, opt.size, CAMERA_ANGLE_X, glam::Mat4::IDENTITY);
+        c.cam_to_world = cam_to_world(j).as_mat4();
         c
     };
     let raster = RasterOptions {
@@ -189,12 +194,13 @@ pub fn write(
             .map(|(p, j)| FrameOut {
                 file_path: p,
                 time: j.u,
-                cam_to_world: camera(j).cam_to_world,
+                cam_to_world: world.camera(cam_to_world(j)),
             })
             .collect();
         dnerf::write_split(dir, name, CAMERA_ANGLE_X, &out)?;
     }
     let gt_dir = dir.join("gt");
+    gt.turn(&world);
     crate::io::ground_truth::write(&gt_dir, &gt)?;
     let moving = gt.moving_joints(MOVING_TOL);
     let names = |js: &[usize]| -> Vec<String> {
@@ -212,8 +218,8 @@ pub fn write(
         "moving_tolerance": MOVING_TOL,
         "seed": opt.seed,
         "camera_distance": distance,
-        "look_at": centre.to_array(),
-        "up": [0.0, 1.0, 0.0],
+        "look_at": world.point(centre.to_array()),
+        "up": world.point([0.0, 1.0, 0.0]),
         "images": {"train": images[0], "val": images[1], "test": images[2]},
         "views_per_time": opt.views_per_time,
     });
@@ -257,6 +263,10 @@ fn check(opt: &DatasetOptions) -> Result<(), SynthError> {
     }
     if !(1..=8).contains(&opt.samples) {
         return bad(format!("--samples {} is outside 1..=8", opt.samples));
+    }
+    let u = opt.world_up;
+    if !(u.is_finite() && u.length() > 1e-6) {
+        return bad(format!("--up {u} is not a direction"));
     }
     Ok(())
 }
