@@ -8,6 +8,7 @@
 pub mod asset;
 pub mod io;
 pub mod memory;
+pub mod pipeline;
 pub mod progress;
 pub mod recon;
 pub mod render;

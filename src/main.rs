@@ -7,8 +7,8 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let args = cli::Cli::parse();
-    riggs::progress::set_quiet(args.quiet);
-    match cli::run(args.command) {
+    let ui = cli::progress::Ui::new(args.quiet);
+    match cli::run(args.command, &ui) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", message(&e));

@@ -1,32 +1,39 @@
-//! Progress bars for work that takes more than a couple of seconds; `-q` hides them.
+//! Progress as messages to the caller: long steps report what they are doing, and the
+//! caller decides how to show it (the CLI draws bars, a library user may log or ignore).
+//! The library itself never draws.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-
-static QUIET: AtomicBool = AtomicBool::new(false);
-
-/// Hides (true) or shows progress bars for the rest of the process.
-pub fn set_quiet(q: bool) {
-    QUIET.store(q, Ordering::Relaxed);
+/// One report from a long step.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// A step began, with the number of units it will do (0: unknown).
+    Start {
+        /// What it is ("reconstruct", "rig", "fine-tune", "synth").
+        step: &'static str,
+        /// Units of work (iterations, images).
+        total: u64,
+    },
+    /// Units done so far in the current step, with a short status line when there is one
+    /// ("loss 0.0123 psnr 25.10 dB").
+    Advance {
+        /// The step.
+        step: &'static str,
+        /// Units done, counted from the step's start (a resumed run starts above 0).
+        done: u64,
+        /// A status line.
+        status: Option<String>,
+    },
+    /// The step ended.
+    Finish {
+        /// The step.
+        step: &'static str,
+    },
+    /// Something the user should read: a metric that could not be computed, a choice made
+    /// from the data ("up axis: +z").
+    Note(String),
 }
 
-/// True when progress output is silenced.
-pub fn quiet() -> bool {
-    QUIET.load(Ordering::Relaxed)
-}
+/// Where events go: a shared callback, so rayon workers may report too.
+pub type Progress<'a> = &'a (dyn Fn(Event) + Sync);
 
-/// A bar over `len` steps labelled `msg`, hidden when quiet or when stderr is not a terminal.
-pub fn bar(len: u64, msg: &str) -> indicatif::ProgressBar {
-    if quiet() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let pb = indicatif::ProgressBar::new(len);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg:>12} [{bar:30}] {pos}/{len} {elapsed_precise} eta {eta} {prefix}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    pb.set_message(msg.to_string());
-    pb
-}
+/// A sink that drops every event.
+pub fn silent(_: Event) {}

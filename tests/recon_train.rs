@@ -2,7 +2,8 @@
 //! 32x32, training improves PSNR, a killed run resumes from its checkpoint.
 
 use riggs::recon::data::View;
-use riggs::recon::pipeline::{fit, FitOptions};
+use riggs::progress::silent;
+use riggs::recon::driver::{fit, FitOptions};
 use riggs::recon::silhouette::{Mask, Skeleton2d};
 use riggs::recon::train::{evaluate, TrainConfig, Trainer};
 use riggs::recon::{checkpoint, rng::Rng};
@@ -91,7 +92,7 @@ fn training_improves_psnr_on_held_out_views() {
     let cfg = tiny();
     let before = Trainer::new(cfg.clone(), &train).unwrap();
     let (p0, _) = evaluate(&before.model, &test, cfg.background).unwrap();
-    let tr = fit(cfg.clone(), &train, &FitOptions::default()).unwrap();
+    let tr = fit(cfg.clone(), &train, &FitOptions::default(), &silent).unwrap();
     let (p1, s1) = evaluate(&tr.model, &test, cfg.background).unwrap();
     println!(
         "test PSNR {p0:.2} -> {p1:.2} dB, SSIM {s1:.3}, {} Gaussians",
@@ -122,7 +123,7 @@ fn killed_run_resumes_from_its_checkpoint() {
         log_every: 5,
         stop_after: Some(25),
     };
-    let killed = fit(cfg.clone(), &train, &opts).unwrap();
+    let killed = fit(cfg.clone(), &train, &opts, &silent).unwrap();
     assert_eq!(killed.iteration, 25);
     // The file holds the last whole interval: at most one interval is lost.
     let saved = checkpoint::load(&ck).unwrap();
@@ -143,6 +144,7 @@ fn killed_run_resumes_from_its_checkpoint() {
             stop_after: None,
             ..opts.clone()
         },
+        &silent,
     )
     .unwrap();
     assert_eq!(resumed.iteration, 40);
@@ -153,7 +155,7 @@ fn killed_run_resumes_from_its_checkpoint() {
     // Other settings are refused rather than silently mixed.
     let mut other = cfg.clone();
     other.iterations = 99;
-    let e = fit(other, &train, &opts).unwrap_err();
+    let e = fit(other, &train, &opts, &silent).unwrap_err();
     assert!(e.to_string().contains("other settings"), "{e}");
     // A NaN in an array is refused by name rather than resumed from.
     let mut bytes = std::fs::read(&ck).unwrap();
@@ -191,7 +193,7 @@ fn a_finished_run_and_its_final_checkpoint_are_one_model() {
         checkpoint_every: 10,
         ..FitOptions::default()
     };
-    let done = fit(cfg, &train, &opts).unwrap();
+    let done = fit(cfg, &train, &opts, &silent).unwrap();
     let reloaded = checkpoint::load(&ck).unwrap();
     assert_eq!(reloaded.iteration, done.iteration);
     assert_eq!(reloaded.model.binding, done.model.binding);
@@ -213,7 +215,7 @@ fn random_background_still_learns_the_object() {
     };
     let before = Trainer::new(cfg.clone(), &train).unwrap();
     let (p0, _) = evaluate(&before.model, &test, cfg.background).unwrap();
-    let tr = fit(cfg.clone(), &train, &FitOptions::default()).unwrap();
+    let tr = fit(cfg.clone(), &train, &FitOptions::default(), &silent).unwrap();
     // Evaluated on the preset's background it learnt from the recomposited targets.
     let (p1, _) = evaluate(&tr.model, &test, cfg.background).unwrap();
     assert!(p1 > p0 + 1.0, "PSNR {p0} -> {p1}");

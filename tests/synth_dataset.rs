@@ -31,8 +31,10 @@ fn dataset_reads_back_through_the_dnerf_and_ground_truth_readers() {
         background: Background::Black,
         ..small(6)
     };
-    let s = synth::write(&d, &c, &opt, &|| {
-        ticks.fetch_add(1, Ordering::Relaxed);
+    let s = synth::write(&d, &c, &opt, &|e| {
+        if matches!(e, riggs::progress::Event::Advance { .. }) {
+            ticks.fetch_add(1, Ordering::Relaxed);
+        }
     })
     .unwrap();
     assert_eq!(s.images, [12, 1, 2]);
@@ -115,7 +117,7 @@ fn out_of_range_options_are_errors() {
             "--samples",
         ),
     ] {
-        let e = synth::write(&d, &c, &opt, &|| {}).unwrap_err().to_string();
+        let e = synth::write(&d, &c, &opt, &riggs::progress::silent).unwrap_err().to_string();
         assert!(e.contains(needle), "{e}");
     }
     assert!(!d.exists());

@@ -10,6 +10,7 @@
 //! an end joint at their tip (zero weight) so DCC tools can draw them.
 
 pub mod detail;
+pub mod export;
 pub mod preview;
 pub mod proxy;
 pub mod report;

@@ -8,6 +8,9 @@ use crate::synth::raster::{render, RasterOptions};
 use glam::{Vec2, Vec3};
 use riggs_exporters::SkinnedAsset;
 
+/// Width of each preview panel unless asked otherwise.
+pub const DEFAULT_WIDTH: u32 = 480;
+
 /// Why no preview could be drawn.
 #[derive(Debug, thiserror::Error)]
 pub enum PreviewError {

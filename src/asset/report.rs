@@ -54,6 +54,31 @@ pub struct Input {
     pub rig: Option<crate::rig::Rig>,
 }
 
+/// A rig in memory as an export input named `name`; a Gaussian-only rig gets a proxy mesh
+/// built with `proxy`. `path` names the rig in errors. The asset is checked.
+pub fn input_from_rig(
+    rig: crate::rig::Rig,
+    name: &str,
+    path: &Path,
+    proxy: &ProxyOptions,
+) -> Result<Input, ReportError> {
+    let asset = super::from_rig_with(&rig, name, proxy).map_err(|source| ReportError::Asset {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let input = Input {
+        asset,
+        times: vec![rig.animation.times.clone()],
+        notes: Vec::new(),
+        rig: Some(rig),
+    };
+    riggs_exporters::check(&input.asset).map_err(|source| ReportError::Check {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(input)
+}
+
 /// Reads a rig folder (rig.json) or a skinned .glb/.gltf; Gaussian-only rigs get a proxy
 /// mesh built with `proxy`. The asset is checked before it is returned.
 pub fn load_input(path: &Path, proxy: &ProxyOptions) -> Result<Input, ReportError> {
@@ -63,17 +88,7 @@ pub fn load_input(path: &Path, proxy: &ProxyOptions) -> Result<Input, ReportErro
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "rig".into());
-        let asset =
-            super::from_rig_with(&rig, &name, proxy).map_err(|source| ReportError::Asset {
-                path: path.to_path_buf(),
-                source,
-            })?;
-        Input {
-            asset,
-            times: vec![rig.animation.times.clone()],
-            notes: Vec::new(),
-            rig: Some(rig),
-        }
+        return input_from_rig(rig, &name, path, proxy);
     } else {
         let g = gltf::read(path)?;
         let times = g
@@ -107,6 +122,17 @@ pub struct Settings {
     pub max_key_angle: f64,
     /// Morph detail: the captured motion the rig was fitted to and the number of targets.
     pub detail: Option<(crate::io::Motion, usize)>,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            export: ExportOptions::default(),
+            key_tolerance: None,
+            max_key_angle: 0.5,
+            detail: None,
+        }
+    }
 }
 
 /// RMSE and largest distance between matching points.

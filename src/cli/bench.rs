@@ -2,6 +2,10 @@ use riggs_exporters::reduce::{reduce, ReduceOptions};
 use riggs_exporters::{
     Channel, ChannelValues, Clip, ExportOptions, Influences, Joint, SkinnedAsset, Splats, Trs,
 };
+use super::progress::Ui;
+use anyhow::Context;
+use riggs::synth::DatasetOptions;
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// Arguments of `riggs bench`.
@@ -20,11 +24,11 @@ pub enum Bench {
     /// Renderer forward and backward ms per frame over image and scene sizes and CPU threads.
     Render(super::render::BenchArgs),
     /// Motion-MLP forward + backward ms over widths 64/128/256 and depths 2/4/8.
-    Mlp(super::reconstruct::MlpBenchArgs),
+    Mlp(MlpArgs),
     /// Rigging time, memory and error over 1k-100k elements x 20-200 frames and solver effort, plus the glTF assets.
     Rig(super::rig::BenchArgs),
     /// Reconstruction speed against error: test PSNR against iterations and training seconds per preset (table, JSON, plot).
-    Recon(super::reconstruct::ReconBenchArgs),
+    Recon(ReconArgs),
 }
 
 /// Arguments of `riggs bench export`.
@@ -45,14 +49,171 @@ pub struct ExportArgs {
 }
 
 /// Runs `riggs bench`.
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
     match a.what {
         Bench::Export(e) => export(e),
         Bench::Render(r) => super::render::bench(r),
         Bench::Rig(r) => super::rig::bench(r),
-        Bench::Mlp(m) => super::reconstruct::bench_mlp(m),
-        Bench::Recon(r) => super::reconstruct::bench_recon(r),
+        Bench::Mlp(m) => mlp(m),
+        Bench::Recon(r) => recon(r, ui),
     }
+}
+
+/// Arguments of `riggs bench mlp`.
+#[derive(clap::Args)]
+pub struct MlpArgs {
+    /// Rows per batch (4096: the figure; 512: one time of the default node count).
+    #[arg(long, default_value_t = 4096)]
+    pub batch: usize,
+    /// Repetitions (the best is reported).
+    #[arg(long, default_value_t = 10)]
+    pub reps: usize,
+}
+
+/// Prints forward + backward milliseconds of the motion MLP over widths and depths.
+fn mlp(a: MlpArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        a.batch >= 1 && a.reps >= 1,
+        "--batch and --reps must be at least 1"
+    );
+    println!(
+        "{:>6} {:>6} {:>8} {:>10}",
+        "width", "depth", "params", "fwd+bwd ms"
+    );
+    for depth in [2usize, 4, 8] {
+        for width in [64usize, 128, 256] {
+            let c = riggs::recon::model::mlp_config(10, 6, width, depth);
+            let params = riggs::recon::mlp::Mlp::new(c.clone(), 0).num_params();
+            let ms = riggs::recon::mlp::time_forward_backward(&c, a.batch, a.reps);
+            println!("{width:>6} {depth:>6} {params:>8} {ms:>10.2}");
+        }
+    }
+    Ok(())
+}
+
+/// A preset on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, clap::ValueEnum)]
+pub enum PresetArg {
+    /// `--quick`.
+    Quick,
+    /// The default preset.
+    Default,
+}
+
+/// Arguments of `riggs bench recon`.
+#[derive(clap::Args)]
+pub struct ReconArgs {
+    /// D-NeRF dataset to train on. Default: the synthetic `--creature`, written to OUT/data.
+    pub dataset: Option<PathBuf>,
+    /// Creature of the synthetic dataset (see `riggs synth --list`).
+    #[arg(long, value_name = "NAME", default_value = "jumpingjack")]
+    pub creature: String,
+    /// Image side of the synthetic dataset (200: the zoo's benchmark).
+    #[arg(long, value_name = "PX", default_value_t = DatasetOptions::default().size)]
+    pub size: u32,
+    /// Train times of the synthetic dataset.
+    #[arg(long, value_name = "N", default_value_t = DatasetOptions::default().frames)]
+    pub frames: usize,
+    /// Presets to compare, each a fresh run.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = vec![PresetArg::Quick, PresetArg::Default])]
+    pub presets: Vec<PresetArg>,
+    /// Test evaluations per preset, evenly spaced over its iterations (the last on the finished model).
+    #[arg(long, default_value_t = 10)]
+    pub evals: usize,
+    /// Override every preset's iteration count.
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Random seed (as `riggs reconstruct --seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Longer side of the test views every preset is evaluated on (0: full size), so that
+    /// presets that train at different sizes are compared on the same images (`riggs
+    /// reconstruct` tests at its training size: 100 quick, 200 default).
+    #[arg(long, value_name = "PX", default_value_t = 200)]
+    pub test_side: u32,
+    /// Output folder: bench-recon.png (test PSNR against iterations and seconds, one colour
+    /// per preset in the order given: red, blue), bench-recon.json, and data/ for the
+    /// synthetic dataset.
+    #[arg(long, value_name = "DIR", default_value = "bench-recon")]
+    pub out: PathBuf,
+}
+
+/// Runs `riggs bench recon`: test PSNR and SSIM against iterations and training seconds for
+/// each preset, as a table, a JSON file and a plot.
+fn recon(a: ReconArgs, ui: &Ui) -> anyhow::Result<()> {
+    use riggs::pipeline::{bench, Preset};
+    let presets: Vec<Preset> = a
+        .presets
+        .iter()
+        .map(|p| match p {
+            PresetArg::Quick => Preset::Quick,
+            PresetArg::Default => Preset::Default,
+        })
+        .collect();
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create", a.out.display()))?;
+    let dataset = match &a.dataset {
+        Some(d) => d.clone(),
+        None => {
+            let dir = a.out.join("data");
+            let opt = DatasetOptions {
+                frames: a.frames,
+                size: a.size,
+                ..DatasetOptions::default()
+            };
+            let bvh = std::path::Path::new(riggs::synth::DEFAULT_BVH);
+            super::synth::write(&a.creature, &opt, bvh, &dir, &ui.sink())?;
+            dir
+        }
+    };
+    println!(
+        "{:<8} {:>10} {:>10} {:>9} {:>7} {:>10} {:>9}",
+        "preset", "iteration", "train s", "test dB", "SSIM", "gaussians", "peak MiB"
+    );
+    let opts = bench::BenchOptions {
+        presets: presets.clone(),
+        evals: a.evals,
+        iterations: a.iterations,
+        seed: a.seed,
+        test_side: a.test_side,
+    };
+    let mut print = |r: &bench::BenchRow| {
+        ui.println(&format!(
+            "{:<8} {:>10} {:>10.1} {:>9.2} {:>7.4} {:>10} {:>9.0}",
+            r.preset, r.iteration, r.seconds, r.psnr, r.ssim, r.gaussians, r.peak_mib
+        ));
+    };
+    let rows = bench::recon(&dataset, &opts, &mut print, &ui.sink())?;
+    let series: Vec<Vec<(usize, f64, f64)>> = presets
+        .iter()
+        .map(|p| {
+            rows.iter()
+                .filter(|r| r.preset == p.name())
+                .map(|r| (r.iteration, r.seconds, r.psnr))
+                .collect()
+        })
+        .collect();
+    let plot = a.out.join("bench-recon.png");
+    riggs::recon::curve::plot_speed_error(&series, &plot)?;
+    let json = serde_json::json!({
+        "dataset": dataset,
+        "rows": rows,
+    });
+    riggs::io::write_atomic(
+        &a.out.join("bench-recon.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    println!(
+        "wrote {} (test PSNR against iterations and training seconds; {}) and bench-recon.json",
+        plot.display(),
+        presets
+            .iter()
+            .zip(riggs::recon::curve::SERIES_COLOURS.iter().cycle())
+            .map(|(p, (_, c))| format!("{} {c}", p.name()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
 }
 
 fn export(a: ExportArgs) -> anyhow::Result<()> {

@@ -1,10 +1,12 @@
-use clap::Parser;
+use super::progress::Ui;
+use riggs::pipeline::{Preset, RunConfig};
+use riggs::progress::Event;
 use std::path::PathBuf;
 
 /// Arguments of `riggs demo`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "The main job on a built-in example: render a synthetic creature's video, then `riggs run\n--quick` on it (reconstruct -> rig -> export). Writes OUT/dataset (D-NeRF video + ground\ntruth), OUT/recon, OUT/rig (skeleton/weights/poses PNGs), OUT/asset.glb, OUT/asset.usda and\nOUT/metrics.json.\n\nExamples:\n  riggs demo --out out/demo\n  riggs demo --creature snake --out out/snake"
+    after_help = "The main job on a built-in example: render a synthetic creature's video (as `riggs synth`),\nthen the whole product on it with the quick preset (as `riggs run --quick`: reconstruct -> rig\n-> export). Writes OUT/dataset (D-NeRF video + ground truth), OUT/recon, OUT/rig\n(skeleton/weights/poses PNGs), OUT/asset.glb, OUT/asset.usda, OUT/asset.png and OUT/metrics.json.\n\nExamples:\n  riggs demo --out out/demo\n  riggs demo --creature snake --out out/snake"
 )]
 pub struct Args {
     /// Output folder.
@@ -18,28 +20,36 @@ pub struct Args {
     pub iterations: Option<usize>,
 }
 
-/// Runs `riggs demo`: `synth` then `run --quick`, as a user would type them.
-pub fn run(a: Args) -> anyhow::Result<()> {
-    let out = a.out.to_string_lossy().into_owned();
-    let dataset = format!("{out}/dataset");
-    let iterations = a.iterations.map(|n| n.to_string());
-    let mut run = vec!["run", &dataset, "--out", &out, "--quick"];
-    if let Some(n) = &iterations {
-        run.extend(["--iterations", n]);
-    }
-    let steps: [Vec<&str>; 2] = [
-        vec!["synth", "--creature", &a.creature, "--out", &dataset],
-        run,
-    ];
+/// Runs `riggs demo`: the synthetic dataset, then the quick run on it.
+pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
-    for s in steps {
-        eprintln!("riggs {}", s.join(" "));
-        let cli = super::Cli::try_parse_from(std::iter::once("riggs").chain(s.iter().copied()))?;
-        super::run(cli.command)?;
+    let dataset = a.out.join("dataset");
+    let progress = ui.sink();
+    progress(Event::Note(format!(
+        "writing the {} video to {}",
+        a.creature,
+        dataset.display()
+    )));
+    super::synth::write(
+        &a.creature,
+        &riggs::synth::DatasetOptions::default(),
+        std::path::Path::new(riggs::synth::DEFAULT_BVH),
+        &dataset,
+        &progress,
+    )?;
+    let mut cfg = RunConfig::preset(Preset::Quick);
+    if let Some(n) = a.iterations {
+        cfg.recon.train.iterations = n;
     }
+    let r = riggs::pipeline::run(&dataset, &a.out, &cfg, &progress)?;
     eprintln!(
-        "demo done in {:.1} s: open {out}/asset.glb in Blender, or {out}/asset.usda in usdview",
-        t0.elapsed().as_secs_f64()
+        "demo done in {:.1} s: node-driven PSNR {:.2} dB, skinned {:.2} dB, {} joints; open {} in Blender, or {} in usdview",
+        t0.elapsed().as_secs_f64(),
+        r.psnr_nodes.unwrap_or(f64::NAN),
+        r.psnr_skinned.unwrap_or(f64::NAN),
+        r.joints,
+        a.out.join("asset.glb").display(),
+        a.out.join("asset.usda").display()
     );
     Ok(())
 }

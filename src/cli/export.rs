@@ -1,4 +1,5 @@
 use anyhow::Context;
+use riggs::asset::export::Targets;
 use riggs::asset::report::{self, Settings};
 use riggs::asset::ProxyOptions;
 use riggs::io::write_atomic;
@@ -27,20 +28,20 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = Splats::Rigid)]
     pub splats: Splats,
     /// Influences kept per vertex (more than 4 adds JOINTS_1/WEIGHTS_1).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = ExportOptions::default().max_influences)]
     pub max_influences: usize,
     /// Keyframe reduction tolerance: largest position error a removed key may cost, in scene
     /// units (default 1e-4 of the bounding-box diagonal; 0 keeps every key that matters).
     #[arg(long)]
     pub key_tolerance: Option<f64>,
     /// Largest rotation between neighbouring rotation keys, radians (bounds slerp vs nlerp).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = Settings::default().max_key_angle)]
     pub max_key_angle: f64,
     /// Up axis of the data (glTF gets a root rotation for z; USD records it).
     #[arg(long, value_enum, default_value_t = Up::Y)]
     pub up: Up,
     /// Metres per scene unit (glTF root scale, USD metersPerUnit).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = ExportOptions::default().scale)]
     pub scale: f32,
     /// Storage of glTF weights.
     #[arg(long, value_enum, default_value_t = Weights::Float)]
@@ -50,13 +51,13 @@ pub struct Args {
     pub json: bool,
     /// Debug output: comma-separated times (s) at which to dump riggs' own skinning of the
     /// asset as written (mesh vertices in file order, then splat centres) to --dump-out.
-    #[arg(long, requires = "dump_out")]
+    #[arg(long, requires = "dump_out", hide = true)]
     pub dump_skinned: Option<String>,
     /// JSON file for --dump-skinned: {"times", "diagonal", "mesh": [T][3V], "splats": [T][3S]}.
-    #[arg(long)]
+    #[arg(long, hide = true)]
     pub dump_out: Option<PathBuf>,
     /// Most triangles of the proxy mesh extracted from a Gaussian-only rig's density.
-    #[arg(long, default_value_t = 20_000)]
+    #[arg(long, default_value_t = ProxyOptions::default().budget)]
     pub proxy_budget: usize,
     /// The capture the rig was fitted to (any `riggs rig` input): bake what skinning misses
     /// of it as morph targets with animated weights.
@@ -73,7 +74,7 @@ pub struct Args {
     #[arg(long, requires = "glb")]
     pub preview: Option<PathBuf>,
     /// Width in pixels of each preview panel (height is 3/4 of it).
-    #[arg(long, default_value_t = 480)]
+    #[arg(long, default_value_t = riggs::asset::preview::DEFAULT_WIDTH)]
     pub preview_width: u32,
 }
 
@@ -108,7 +109,7 @@ pub enum Weights {
     U8,
 }
 
-/// Runs `riggs export`: parse, prepare in the library, write, print.
+/// Runs `riggs export`: arguments onto the library's settings, export, print.
 pub fn run(a: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
         a.glb.is_some() || a.usd.is_some() || a.dump_out.is_some(),
@@ -125,11 +126,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.max_influences
     );
     anyhow::ensure!(a.max_key_angle > 0.0, "--max-key-angle must be positive");
-    if a.preview.is_some() {
-        // Before any file is written.
-        use riggs::asset::preview::{check_size, panel_height};
-        check_size(a.preview_width, panel_height(a.preview_width)).context("--preview-width")?;
-    }
     let dump_times: Option<Vec<f32>> = a
         .dump_skinned
         .as_deref()
@@ -149,6 +145,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         budget: a.proxy_budget,
         ..ProxyOptions::default()
     };
+    let targets = Targets {
+        glb: a.glb.clone(),
+        usd: a.usd.clone(),
+        preview: a.preview.clone(),
+        preview_width: a.preview_width,
+    };
+    if let Some(png) = &a.preview {
+        // Before anything is read or written.
+        use riggs::asset::preview::{check_size, panel_height};
+        check_size(a.preview_width, panel_height(a.preview_width))
+            .with_context(|| format!("--preview-width for {}", png.display()))?;
+    }
     let input = report::load_input(&a.input, &proxy)?;
     let detail = match (&a.detail_from, a.morphs) {
         (Some(p), Some(n)) => {
@@ -162,135 +170,62 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
         _ => None,
     };
-    let export = ExportOptions {
-        splats: match a.splats {
-            Splats::Rigid => SplatLayout::Rigid,
-            Splats::Skinned => SplatLayout::Skinned,
-            Splats::None => SplatLayout::None,
-        },
-        up: match a.up {
-            Up::Y => UpAxis::Y,
-            Up::Z => UpAxis::Z,
-        },
-        scale: a.scale,
-        max_influences: a.max_influences,
-        weight_format: match a.weights {
-            Weights::Float => WeightFormat::Float,
-            Weights::U16 => WeightFormat::U16,
-            Weights::U8 => WeightFormat::U8,
-        },
-    };
     let settings = Settings {
-        export,
+        export: ExportOptions {
+            splats: match a.splats {
+                Splats::Rigid => SplatLayout::Rigid,
+                Splats::Skinned => SplatLayout::Skinned,
+                Splats::None => SplatLayout::None,
+            },
+            up: match a.up {
+                Up::Y => UpAxis::Y,
+                Up::Z => UpAxis::Z,
+            },
+            scale: a.scale,
+            max_influences: a.max_influences,
+            weight_format: match a.weights {
+                Weights::Float => WeightFormat::Float,
+                Weights::U16 => WeightFormat::U16,
+                Weights::U8 => WeightFormat::U8,
+            },
+        },
         key_tolerance: a.key_tolerance,
         max_key_angle: a.max_key_angle,
         detail,
     };
-    let p = report::prepare(&input, &settings)
+    let (p, summary) = riggs::asset::export::export(&input, &a.input, &settings, &targets)
         .with_context(|| format!("{}: refusing to export", a.input.display()))?;
-
-    let refuse = || format!("{}: refusing to export", a.input.display());
-    let glb = a
-        .glb
-        .as_ref()
-        .map(|_| riggs_exporters::write_glb(&p.asset, &export))
-        .transpose()
-        .with_context(refuse)?;
-    let usd = a
-        .usd
-        .as_ref()
-        .map(|_| riggs_exporters::write_usda(&p.asset, &export))
-        .transpose()
-        .with_context(refuse)?;
-    if let (Some(path), Some(b)) = (&a.glb, &glb) {
-        write_atomic(path, b)?;
-    }
-    if let (Some(path), Some(u)) = (&a.usd, &usd) {
-        write_atomic(path, u.as_bytes())?;
-    }
-    if let (Some(png), Some(path)) = (&a.preview, &a.glb) {
-        riggs::asset::preview::preview_file(path, &p.asset, &export, png, a.preview_width)
-            .with_context(|| format!("--preview {}", png.display()))?;
-    }
     if let (Some(times), Some(out)) = (&dump_times, &a.dump_out) {
         let d = report::dump_skinned(&p.written, times, p.diagonal);
-        let text = serde_json::to_string(&d)?;
-        write_atomic(out, text.as_bytes())?;
+        write_atomic(out, serde_json::to_string(&d)?.as_bytes())?;
     }
-
-    let rep = &p.reduce;
-    let splats = if export.splats == SplatLayout::None {
-        0
-    } else {
-        p.asset.splats.as_ref().map_or(0, |s| s.positions.len())
-    };
-    let vertices = p.asset.mesh.as_ref().map_or(0, |m| m.positions.len());
-    let triangles = p.asset.mesh.as_ref().map_or(0, |m| m.indices.len() / 3);
-    let detail_json = p.detail.as_ref().map(|d| {
-        serde_json::json!({
-            "targets": d.targets,
-            "energy_kept": d.energy_kept,
-            "singular_values": d.singular_values,
-            "rmse_percent_diagonal_without": 100.0 * d.without.rmse / d.diagonal.max(1e-30),
-            "rmse_percent_diagonal_with": 100.0 * d.with.rmse / d.diagonal.max(1e-30),
-            "max_error_percent_diagonal_without": 100.0 * d.without.max / d.diagonal.max(1e-30),
-            "max_error_percent_diagonal_with": 100.0 * d.with.max / d.diagonal.max(1e-30),
-        })
-    });
-    let report = serde_json::json!({
-        "input": a.input.display().to_string(),
-        "glb": a.glb.as_ref().map(|path| serde_json::json!({"path": path.display().to_string(), "bytes": glb.as_ref().map_or(0, |b| b.len())})),
-        "usd": a.usd.as_ref().map(|path| serde_json::json!({"path": path.display().to_string(), "bytes": usd.as_ref().map_or(0, |u| u.len())})),
-        "joints": p.asset.joints.len(),
-        "vertices": vertices,
-        "triangles": triangles,
-        "splats": splats,
-        "clips": p.asset.clips.len(),
-        "frames_compared": p.frames_compared,
-        "key_tolerance": p.tolerance,
-        "keys_before": rep.keys_before,
-        "keys_after": rep.keys_after,
-        "keys_removed": rep.removed(),
-        "channels_dropped": rep.channels_dropped,
-        "key_error_max": rep.max_error,
-        "diagonal": p.diagonal,
-        "rmse_percent_diagonal": p.percent(p.error.rmse),
-        "max_error_percent_diagonal": p.percent(p.error.max),
-        "detail": detail_json,
-        "notes": input.notes,
-    });
     if a.json {
-        println!("{report}");
+        println!("{}", serde_json::to_string(&summary)?);
         return Ok(());
     }
-    for n in &input.notes {
+    for n in &summary.notes {
         eprintln!("note: {}: {n}", a.input.display());
     }
-    if let (Some(path), Some(b)) = (&a.glb, &glb) {
-        println!("wrote {} ({} bytes)", path.display(), b.len());
+    for w in [&summary.glb, &summary.usd].into_iter().flatten() {
+        println!("wrote {} ({} bytes)", w.path, w.bytes);
     }
-    if let (Some(path), Some(u)) = (&a.usd, &usd) {
-        println!("wrote {} ({} bytes)", path.display(), u.len());
-    }
+    let s = &summary;
     println!(
-        "{} joints, {vertices} vertices ({triangles} triangles), {splats} splats; keys {} -> {} ({} removed, {} still channels dropped, worst key error {:.3e})",
-        p.asset.joints.len(), rep.keys_before, rep.keys_after, rep.removed(), rep.channels_dropped, rep.max_error
+        "{} joints, {} vertices ({} triangles), {} splats; keys {} -> {} ({} removed, {} still channels dropped, worst key error {:.3e})",
+        s.joints, s.vertices, s.triangles, s.splats, s.keys_before, s.keys_after, s.keys_removed, s.channels_dropped, s.key_error_max
     );
     println!(
         "as written vs input motion over {} frames: RMSE {:.2e} % of diagonal, max {:.2e} %",
-        p.frames_compared,
-        p.percent(p.error.rmse),
-        p.percent(p.error.max)
+        s.frames_compared, s.rmse_percent_diagonal, s.max_error_percent_diagonal
     );
-    if let Some(png) = &a.preview {
-        println!("wrote {}", png.display());
+    if let Some(png) = &s.preview {
+        println!("wrote {png}");
     }
-    if let Some(d) = &p.detail {
-        let pct = |e: f64| 100.0 * e / d.diagonal.max(1e-30);
+    if let Some(d) = &s.detail {
         println!(
             "vs the capture: RMSE {:.3} % of diagonal without morphs, {:.3} % with {} targets ({:.1} % of the residual energy)",
-            pct(d.without.rmse),
-            pct(d.with.rmse),
+            d.rmse_percent_diagonal_without,
+            d.rmse_percent_diagonal_with,
             d.targets,
             100.0 * d.energy_kept
         );

@@ -5,6 +5,7 @@ mod demo;
 mod eval;
 mod export;
 mod info;
+pub mod progress;
 mod reconstruct;
 mod render;
 mod rig;
@@ -53,20 +54,20 @@ pub enum Command {
     Synth(synth::Args),
 }
 
-/// Runs one subcommand.
-pub fn run(c: Command) -> anyhow::Result<()> {
+/// Runs one subcommand, reporting progress through `ui`.
+pub fn run(c: Command, ui: &progress::Ui) -> anyhow::Result<()> {
     match c {
-        Command::Demo(a) => demo::run(a),
-        Command::Bench(a) => bench::run(a),
+        Command::Demo(a) => demo::run(a, ui),
+        Command::Bench(a) => bench::run(a, ui),
         Command::Export(a) => export::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Info(a) => info::run(a),
-        Command::Reconstruct(a) => reconstruct::run(a),
+        Command::Reconstruct(a) => reconstruct::run(a, ui),
         Command::Rig(a) => rig::run(a),
-        Command::Run(a) => run::run(a),
+        Command::Run(a) => run::run(a, ui),
         Command::Sample(a) => sample::run(a),
         Command::Render(a) => render::run(a),
-        Command::Synth(a) => synth::run(a),
+        Command::Synth(a) => synth::run(a, ui),
     }
 }
 

@@ -1,5 +1,6 @@
 use anyhow::Context;
 use riggs::synth::{self, Background, DatasetOptions, ZOO};
+use super::progress::Ui;
 use std::path::PathBuf;
 
 /// Arguments of `riggs synth`.
@@ -20,22 +21,22 @@ pub struct Args {
     #[arg(long, value_name = "NAME", default_value = "jumpingjack")]
     pub creature: String,
     /// Train times: frames of the clip, evenly spaced from its start to its end.
-    #[arg(long, value_name = "N", default_value_t = 60)]
+    #[arg(long, value_name = "N", default_value_t = DatasetOptions::default().frames)]
     pub frames: usize,
     /// Image width and height in pixels.
-    #[arg(long, value_name = "PX", default_value_t = 200)]
+    #[arg(long, value_name = "PX", default_value_t = DatasetOptions::default().size)]
     pub size: u32,
     /// Train cameras per time (1 = monocular, as in D-NeRF).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = DatasetOptions::default().views_per_time)]
     pub views_per_time: usize,
     /// Colour where alpha is 0.
     #[arg(long, value_enum, default_value = "white")]
     pub background: Bg,
     /// Seed of the camera path jitter.
-    #[arg(long, value_name = "S", default_value_t = 0)]
+    #[arg(long, value_name = "S", default_value_t = DatasetOptions::default().seed)]
     pub seed: u64,
     /// Anti-aliasing: samples per pixel along each axis (1 = none).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = DatasetOptions::default().samples)]
     pub samples: u32,
     /// BVH clip driving the walker.
     #[arg(long, value_name = "PATH", default_value = synth::DEFAULT_BVH)]
@@ -79,8 +80,21 @@ pub enum Bg {
     Black,
 }
 
+/// Renders `creature` with `opt` into `out` (the BVH drives the walker).
+pub fn write(
+    creature: &str,
+    opt: &DatasetOptions,
+    bvh: &std::path::Path,
+    out: &std::path::Path,
+    progress: riggs::progress::Progress,
+) -> anyhow::Result<riggs::synth::dataset::Summary> {
+    let c = synth::build(creature, bvh)?;
+    synth::write(out, &c, opt, progress)
+        .with_context(|| format!("cannot write the {creature} dataset to {}", out.display()))
+}
+
 /// Runs `riggs synth`.
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
     if a.list {
         for (name, what) in ZOO {
             println!("{name:<12} {what}");
@@ -89,7 +103,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let out = a.out.context("--out DIR is required")?;
     let start = std::time::Instant::now();
-    let creature = synth::build(&a.creature, &a.bvh)?;
     let opt = DatasetOptions {
         frames: a.frames,
         size: a.size,
@@ -102,15 +115,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         samples: a.samples,
         world_up: a.up,
     };
-    let bar = riggs::progress::bar(synth::dataset::image_count(&opt) as u64, &a.creature);
-    let s = synth::write(&out, &creature, &opt, &|| bar.inc(1)).with_context(|| {
-        format!(
-            "cannot write the {} dataset to {}",
-            a.creature,
-            out.display()
-        )
-    })?;
-    bar.finish_and_clear();
+    let s = write(&a.creature, &opt, &a.bvh, &out, &ui.sink())?;
     println!(
         "{}: {} vertices, {} triangles, {} joints ({} moving), {:.2} s clip; {} train / {} val / {} test images of {}x{} in {} ({:.1} s)",
         a.creature,

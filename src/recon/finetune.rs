@@ -308,13 +308,16 @@ fn frames_of(times: &[f32], views: &[View], seconds_per_unit: f64) -> Vec<usize>
 
 /// Fine-tunes the rest-pose Gaussians (and, when asked, a per-frame root correction) of
 /// `model` against `views`; `seconds_per_unit` converts the views' normalised times to the
-/// rig's seconds.
+/// rig's seconds. Each iteration is reported to `progress`.
 pub fn finetune(
     model: &mut SkinnedModel,
     views: &[View],
     seconds_per_unit: f64,
     cfg: &FinetuneConfig,
+    progress: crate::progress::Progress,
 ) -> Result<FinetuneStats, FinetuneError> {
+    use crate::progress::Event;
+    const STEP: &str = "fine-tune";
     let start = Instant::now();
     let n = model.gaussians.len();
     if cfg.iterations == 0 || n == 0 {
@@ -368,6 +371,10 @@ pub fn finetune(
     let mut corr = vec![([0.0f32; 3], [0.0f32; 3]); nf];
     let mut rng = Rng::new(cfg.seed);
     let mut psnrs = Vec::with_capacity(cfg.iterations);
+    progress(Event::Start {
+        step: STEP,
+        total: cfg.iterations as u64,
+    });
     for it in 0..cfg.iterations {
         let f = rng.below(views.len());
         let view = &views[f];
@@ -445,7 +452,13 @@ pub fn finetune(
             adam.step(gt, &mut tv, &dt.as_vec3().to_array());
             corr[frame] = (wv, tv);
         }
+        progress(Event::Advance {
+            step: STEP,
+            done: it as u64 + 1,
+            status: None,
+        });
     }
+    progress(Event::Finish { step: STEP });
     if root {
         // new root rotation = E R_0, new tau = tau + t (the pivot is the root's posed joint).
         for (p, (w_c, t_c)) in model.poses.iter_mut().zip(&corr) {
@@ -654,7 +667,7 @@ mod tests {
             lr_root_translation: 2e-3,
             ..FinetuneConfig::default()
         };
-        let stats = finetune(&mut model, &views, 1.0, &cfg).unwrap();
+        let stats = finetune(&mut model, &views, 1.0, &cfg, &crate::progress::silent).unwrap();
         assert!(stats.root);
         assert!(stats.psnr_last > stats.psnr_first + 3.0, "{stats:?}");
         let turn = model.poses[1].local[0].angle_between(truth.poses[1].local[0]);
@@ -722,18 +735,18 @@ mod tests {
         let (mut model, cam) = tiny();
         let cfg = FinetuneConfig::default();
         assert!(matches!(
-            finetune(&mut model, &[], 1.0, &cfg),
+            finetune(&mut model, &[], 1.0, &cfg, &crate::progress::silent),
             Err(FinetuneError::Input(_))
         ));
         let truth = model.clone();
         let views = views_of(&cam, &truth);
-        assert!(finetune(&mut model, &views, f64::NAN, &cfg).is_err());
+        assert!(finetune(&mut model, &views, f64::NAN, &cfg, &crate::progress::silent).is_err());
         let none = FinetuneConfig {
             iterations: 0,
             ..cfg
         };
         assert_eq!(
-            finetune(&mut model, &views, 1.0, &none).unwrap().iterations,
+            finetune(&mut model, &views, 1.0, &none, &crate::progress::silent).unwrap().iterations,
             0
         );
         assert_eq!(model.gaussians, truth.gaussians);
@@ -743,6 +756,6 @@ mod tests {
         let mut broken = model.clone();
         broken.weights.w.truncate(2);
         broken.weights.bone.truncate(2);
-        assert!(finetune(&mut broken, &views, 1.0, &FinetuneConfig::default()).is_err());
+        assert!(finetune(&mut broken, &views, 1.0, &FinetuneConfig::default(), &crate::progress::silent).is_err());
     }
 }

@@ -13,7 +13,7 @@ pub mod mlp;
 pub mod model;
 pub mod nodes;
 pub mod photo;
-pub mod pipeline;
+pub mod driver;
 pub mod project;
 pub mod rng;
 pub mod silhouette;

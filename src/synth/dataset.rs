@@ -10,7 +10,9 @@ use crate::io::dnerf::{self, FrameOut, RgbaImage};
 use crate::scene::up::{UpSource, WorldUp};
 use crate::scene::Camera;
 use glam::Vec3;
+use crate::progress::{Event, Progress};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::path::Path;
 
 /// Horizontal field of view of every camera (a 50 mm lens on a 36 mm sensor).
@@ -108,18 +110,24 @@ const SPLITS: [&str; 3] = ["train", "val", "test"];
 /// Tolerance of the moving-joint test on skinning matrices.
 pub const MOVING_TOL: f32 = 1e-5;
 
-/// Renders and writes the dataset of `creature` into `dir`; `tick` is called once per image.
+/// Renders and writes the dataset of `creature` into `dir`, reporting each image to
+/// `progress` (step "synth").
 pub fn write(
     dir: &Path,
     creature: &Creature,
     opt: &DatasetOptions,
-    tick: &(dyn Fn() + Sync),
+    progress: Progress,
 ) -> Result<Summary, SynthError> {
     check(opt)?;
+    let done = AtomicU64::new(0);
     let mut gt = creature.ground_truth(opt.frames)?;
     // riggs' world (+Y up) -> the written one.
     let world = WorldUp::from_direction(opt.world_up, UpSource::Flag).inverse();
     let jobs = plan(opt);
+    progress(Event::Start {
+        step: "synth",
+        total: jobs.len() as u64,
+    });
     let posed: Vec<Vec<Vec3>> = jobs.par_iter().map(|j| creature.vertices_at(j.u)).collect();
     // Frame every view alike: one look-at centre and one distance for all cameras.
     let all: Vec<[f32; 3]> = posed.iter().flatten().map(|v| v.to_array()).collect();
@@ -172,10 +180,15 @@ pub fn write(
                 .join(SPLITS[j.split])
                 .join(format!("r_{:03}.png", j.index));
             dnerf::save_image(&path, &img)?;
-            tick();
+            progress(Event::Advance {
+                step: "synth",
+                done: done.fetch_add(1, Ordering::Relaxed) + 1,
+                status: None,
+            });
             Ok((j.split == 0 && preview_idx.contains(&j.index)).then_some((j.index, img)))
         })
         .collect();
+    progress(Event::Finish { step: "synth" });
     let mut previews = Vec::new();
     for r in results {
         previews.extend(r?);

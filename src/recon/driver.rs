@@ -1,10 +1,11 @@
-//! Drives training: fresh or resumed from a checkpoint, a progress bar with loss and PSNR,
+//! Drives training: fresh or resumed from a checkpoint, progress with loss and PSNR,
 //! checkpoints every N iterations, a logged training curve.
 
 use super::checkpoint;
 use super::data::View;
 use super::train::{LogEntry, TrainConfig, TrainError, Trainer};
 use crate::io::IoError;
+use crate::progress::{Event, Progress};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -55,9 +56,15 @@ impl Default for FitOptions {
     }
 }
 
-/// Trains on `views` (fresh, or resumed when asked and a checkpoint exists).
-pub fn fit(config: TrainConfig, views: &[View], o: &FitOptions) -> Result<Trainer, ReconError> {
-    fit_probed(config, views, o, 0, &mut |_| Ok(()))
+/// Trains on `views` (fresh, or resumed when asked and a checkpoint exists), reporting
+/// each iteration to `progress`.
+pub fn fit(
+    config: TrainConfig,
+    views: &[View],
+    o: &FitOptions,
+    progress: Progress,
+) -> Result<Trainer, ReconError> {
+    fit_probed(config, views, o, 0, &mut |_| Ok(()), progress)
 }
 
 /// [`fit`], calling `probe` every `probe_every` iterations (0: never) and once on the finished
@@ -69,6 +76,7 @@ pub fn fit_probed(
     o: &FitOptions,
     probe_every: usize,
     probe: &mut dyn FnMut(&Trainer) -> Result<(), ReconError>,
+    progress: Progress,
 ) -> Result<Trainer, ReconError> {
     let mut tr = match (&o.checkpoint, o.resume) {
         (Some(p), true) if p.exists() => {
@@ -96,8 +104,16 @@ pub fn fit_probed(
     let total = tr.config.iterations;
     let rb = tr.config.rebind_every.max(1);
     let every = o.checkpoint_every.max(1).div_ceil(rb) * rb;
-    let pb = crate::progress::bar(total as u64, "reconstruct");
-    pb.set_position(tr.iteration as u64);
+    const STEP: &str = "reconstruct";
+    progress(Event::Start {
+        step: STEP,
+        total: total as u64,
+    });
+    progress(Event::Advance {
+        step: STEP,
+        done: tr.iteration as u64,
+        status: None,
+    });
     let start = Instant::now();
     let base = tr.seconds;
     // Seconds spent in probes, left out of the training time.
@@ -122,11 +138,20 @@ pub fn fit_probed(
                 psnr: acc_p / acc_n as f64,
                 gaussians: tr.model.gaussians.len(),
             };
-            pb.set_prefix(format!("loss {:.4} psnr {:.2} dB", e.loss, e.psnr));
+            progress(Event::Advance {
+                step: STEP,
+                done: tr.iteration as u64,
+                status: Some(format!("loss {:.4} psnr {:.2} dB", e.loss, e.psnr)),
+            });
             tr.log.push(e);
             (acc_l, acc_p, acc_n) = (0.0, 0.0, 0);
+        } else {
+            progress(Event::Advance {
+                step: STEP,
+                done: tr.iteration as u64,
+                status: None,
+            });
         }
-        pb.set_position(tr.iteration as u64);
         if let Some(p) = &o.checkpoint {
             if tr.iteration % every == 0 || tr.iteration == total {
                 checkpoint::save(&tr, p)?;
@@ -138,7 +163,7 @@ pub fn fit_probed(
             probing += t.elapsed().as_secs_f64();
         }
     }
-    pb.finish_and_clear();
+    progress(Event::Finish { step: STEP });
     // A checkpoint loads bound to the nodes where they ended (`checkpoint::load` rebinds); the
     // run in memory was bound at the last rebind interval. Rebinding here makes a finished run
     // and its reloaded checkpoint the same model, so `--resume` repeats the rig exactly
