@@ -33,6 +33,17 @@ fn message(e: &anyhow::Error) -> String {
 
 #[cfg(test)]
 mod tests {
+    use clap::Parser;
+
+    #[test]
+    fn riggs_rig_without_flags_fits_with_the_library_defaults() {
+        let cli = crate::cli::Cli::try_parse_from(["riggs", "rig", "in.glb", "--out", "r"]).unwrap();
+        let crate::cli::Command::Rig(a) = cli.command else {
+            panic!("not the rig command")
+        };
+        assert_eq!(a.options().unwrap(), riggs::rig::RigOptions::default());
+    }
+
     #[test]
     fn a_cause_already_quoted_is_not_repeated() {
         #[derive(Debug, thiserror::Error)]

@@ -71,15 +71,10 @@ fn frame(points: &[[f32; 3]]) -> (Vec3, f32) {
 
 /// `img.png` -> `img_003.png`.
 fn numbered(out: &Path, i: u32) -> PathBuf {
-    let stem = out
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let ext = out
-        .extension()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "png".into());
-    out.with_file_name(format!("{stem}_{i:03}.{ext}"))
+    let mut name = out.file_stem().unwrap_or_default().to_os_string();
+    name.push(format!("_{i:03}."));
+    name.push(out.extension().unwrap_or(std::ffi::OsStr::new("png")));
+    out.with_file_name(name)
 }
 
 /// Runs `riggs render`.

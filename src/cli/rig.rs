@@ -3,7 +3,7 @@ use riggs::io::{load_motion, LoadOptions};
 use riggs::rig::{compare_ground_truth, plot, rig_motion, RigOptions};
 use std::path::PathBuf;
 
-/// Arguments of `riggs rig`.
+/// Arguments of `riggs rig`; every default is `RigOptions::default()`'s.
 #[derive(clap::Args)]
 #[command(
     after_help = "Writes DIR/rig.json + binaries (read by `riggs export DIR`), DIR/metrics.json and\nskeleton.png, weights.png, poses.png.\n\nExamples:\n  riggs rig ../shared/data/gltf/CesiumMan.glb --out out/cesium-rig\n  riggs rig out/snake --out out/snake-rig --k 4 --json"
@@ -15,13 +15,13 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Skinning influences per element.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = RigOptions::default().fit.k)]
     pub k: usize,
     /// Outer solver iterations (poses then weights) before the pivots are refined.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = RigOptions::default().fit.iters)]
     pub iters: usize,
     /// Frames per second when sampling a glTF clip or a frame folder.
-    #[arg(long, default_value_t = 24.0)]
+    #[arg(long, default_value_t = LoadOptions::default().fps)]
     pub fps: f32,
     /// glTF clip by name or index.
     #[arg(long)]
@@ -30,54 +30,105 @@ pub struct Args {
     /// The rig is written Y up. Inputs without cameras keep their own axes.
     #[arg(long, default_value = "auto", allow_hyphen_values = true)]
     pub up: riggs::scene::up::UpChoice,
-    /// Print the metrics as one JSON object.
+    /// Print the metrics as one JSON object (and nothing else on stdout).
     #[arg(long)]
     pub json: bool,
     /// Most elements the poses are fitted on (an even spread; 0: all).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = RigOptions::default().fit.pose_elements)]
     pub pose_elements: usize,
     /// Pivot refinement rounds (0: keep the medial pivots).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = RigOptions::default().refine_rounds)]
     pub refine_rounds: usize,
     /// Rounds of bone splits where the fit is worst (joints the skeleton missed; 0: none).
     #[arg(long, default_value_t = RigOptions::default().split_rounds)]
     pub split_rounds: usize,
     /// Outer iterations of the warm refit after each pivot refinement and merge round.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = RigOptions::default().refine_iters)]
     pub refine_iters: usize,
     /// Relative RMSE increase that merging bones may cost (plus 0.02 % of the diagonal).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = RigOptions::default().merge_rel)]
     pub merge_rel: f64,
-    /// Solve the rest shape with the poses and weights (toward the bind pose) in every
-    /// alternation of the structure search too, not only in the final polish.
-    #[arg(long)]
-    pub solve_rest: bool,
-    /// Part labels for the symmetry step: "none", or "motion" (clusters of phase-free
-    /// motion features; it raises the joint count on most of the zoo, so it is opt-in).
-    #[arg(long, default_value = "none", value_parser = ["none", "motion"])]
-    pub labels: String,
-    /// Candidate bones per element beyond --k that the weight solve may choose from.
-    #[arg(long, default_value_t = 8)]
-    pub extra_candidates: usize,
     /// Final rounds of rest shape and weights of every element, poses re-fitted between
     /// them, once the skeleton is fixed (0: keep the sampled rest frame as the rest shape).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = RigOptions::default().polish_rounds)]
     pub polish_rounds: usize,
     /// Temporal prior on the poses once the skeleton is fixed (the search uses 1e-4). For
     /// noisy captures, such as another tool's Gaussian sequence: `riggs run` uses 1e-2 on
     /// its reconstructions, where thin parts otherwise turn about their axis between keys.
     #[arg(long)]
     pub pose_smooth: Option<f64>,
+    /// Candidate bones per element beyond --k that the weight solve may choose from.
+    #[arg(long, default_value_t = RigOptions::default().fit.extra_candidates, help_heading = "Advanced")]
+    pub extra_candidates: usize,
+    /// Solve the rest shape with the poses and weights (toward the bind pose) in every
+    /// alternation of the structure search too, not only in the final polish.
+    #[arg(long, help_heading = "Advanced")]
+    pub solve_rest: bool,
+    /// Part labels for the symmetry step (motion: clusters of phase-free motion features;
+    /// it raises the joint count on most of the zoo, so it is off by default).
+    #[arg(long, value_enum, default_value_t = Labels::None, help_heading = "Advanced")]
+    pub labels: Labels,
+}
+
+/// Where the symmetry step's part labels come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Labels {
+    /// No labels: no symmetry step.
+    None,
+    /// Clusters of the candidates' motion.
+    Motion,
+}
+
+impl Args {
+    /// The library's options with these arguments, after range checks.
+    pub fn options(&self) -> anyhow::Result<RigOptions> {
+        anyhow::ensure!((1..=16).contains(&self.k), "--k {} must be in 1..=16", self.k);
+        anyhow::ensure!(
+            (1..=100).contains(&self.iters),
+            "--iters {} must be in 1..=100",
+            self.iters
+        );
+        anyhow::ensure!(
+            self.extra_candidates <= 16,
+            "--extra-candidates {} must be at most 16",
+            self.extra_candidates
+        );
+        anyhow::ensure!(
+            self.polish_rounds <= 100,
+            "--polish-rounds {} must be at most 100",
+            self.polish_rounds
+        );
+        anyhow::ensure!(
+            self.merge_rel.is_finite() && self.merge_rel >= 0.0,
+            "--merge-rel {} must be a number >= 0",
+            self.merge_rel
+        );
+        if let Some(p) = self.pose_smooth {
+            anyhow::ensure!(
+                p.is_finite() && p >= 0.0,
+                "--pose-smooth {p} must be a number >= 0"
+            );
+        }
+        let mut o = RigOptions::default();
+        o.fit.k = self.k;
+        o.fit.iters = self.iters;
+        o.fit.pose_elements = self.pose_elements;
+        o.fit.solve_rest = self.solve_rest;
+        o.fit.extra_candidates = self.extra_candidates;
+        o.motion_labels = self.labels == Labels::Motion;
+        o.refine_rounds = self.refine_rounds;
+        o.split_rounds = self.split_rounds;
+        o.refine_iters = self.refine_iters;
+        o.polish_rounds = self.polish_rounds;
+        o.merge_rel = self.merge_rel;
+        o.pose_smooth = self.pose_smooth;
+        Ok(o)
+    }
 }
 
 /// Runs `riggs rig`.
 pub fn run(a: Args) -> anyhow::Result<()> {
-    anyhow::ensure!((1..=16).contains(&a.k), "--k {} must be in 1..=16", a.k);
-    anyhow::ensure!(
-        (1..=100).contains(&a.iters),
-        "--iters {} must be in 1..=100",
-        a.iters
-    );
+    let o = a.options()?;
     let m = load_motion(
         &a.input,
         &LoadOptions {
@@ -86,40 +137,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             up: a.up,
         },
     )?;
-    let mut o = RigOptions::default();
-    o.fit.k = a.k;
-    o.fit.iters = a.iters;
-    o.fit.pose_elements = a.pose_elements;
-    o.fit.solve_rest = a.solve_rest;
-    o.motion_labels = a.labels == "motion";
-    anyhow::ensure!(
-        a.extra_candidates <= 16,
-        "--extra-candidates {} must be at most 16",
-        a.extra_candidates
-    );
-    o.fit.extra_candidates = a.extra_candidates;
-    o.refine_rounds = a.refine_rounds;
-    o.split_rounds = a.split_rounds;
-    o.refine_iters = a.refine_iters;
-    anyhow::ensure!(
-        a.polish_rounds <= 100,
-        "--polish-rounds {} must be at most 100",
-        a.polish_rounds
-    );
-    o.polish_rounds = a.polish_rounds;
-    anyhow::ensure!(
-        a.merge_rel.is_finite() && a.merge_rel >= 0.0,
-        "--merge-rel {} must be a number >= 0",
-        a.merge_rel
-    );
-    o.merge_rel = a.merge_rel;
-    if let Some(p) = a.pose_smooth {
-        anyhow::ensure!(
-            p.is_finite() && p >= 0.0,
-            "--pose-smooth {p} must be a number >= 0"
-        );
-    }
-    o.pose_smooth = a.pose_smooth;
     let res = rig_motion(&m.sequence, None, None, m.gaussians.clone(), &o)
         .with_context(|| format!("{}: cannot rig", a.input.display()))?;
     let mut metrics = res.metrics;

@@ -252,7 +252,9 @@ fn resolve_image(root: &Path, rel: &str) -> Result<PathBuf, String> {
     if base.extension().is_some() && base.is_file() {
         return Ok(base);
     }
-    let png = PathBuf::from(format!("{}.png", base.display()));
+    let mut png = base.clone().into_os_string();
+    png.push(".png");
+    let png = PathBuf::from(png);
     if png.is_file() {
         return Ok(png);
     }

@@ -105,7 +105,7 @@ fn knn(pts: &[DVec3], q: DVec3, k: usize) -> Vec<usize> {
 }
 
 /// Options for the contraction.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ContractOptions {
     /// Size of the uniform surface sample the contraction runs on.
     pub surface: usize,

@@ -223,7 +223,7 @@ pub fn affines(g: &[Rigid]) -> Vec<DAffine3> {
 }
 
 /// Options of the pose and weight fit.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct FitOptions {
     /// Influences per element.
     pub k: usize,

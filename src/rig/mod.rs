@@ -38,7 +38,7 @@ pub enum RigError {
 }
 
 /// Options of the whole rigging chain.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RigOptions {
     /// Weight and pose fit.
     pub fit: FitOptions,
@@ -89,7 +89,13 @@ pub struct RigOptions {
 impl Default for RigOptions {
     fn default() -> Self {
         RigOptions {
-            fit: FitOptions::default(),
+            // Two outer iterations before the pivots and three in each warm refit: against
+            // six and two, lower RMSE on six of the seven rigs from known motion and lower
+            // held-out error on the walker (docs/EXPERIMENTS.md, "one source of defaults").
+            fit: FitOptions {
+                iters: 2,
+                ..FitOptions::default()
+            },
             skeleton: skeleton::SkeletonOptions::default(),
             contract: candidates::ContractOptions::default(),
             merge_tol: 2e-4,
@@ -101,7 +107,7 @@ impl Default for RigOptions {
             split_gain: 0.1,
             split_floor: 1e-4,
             search_gn_iters: 2,
-            refine_iters: 2,
+            refine_iters: 3,
             holdout_every: 5,
             motion_labels: false,
             polish_rounds: 3,

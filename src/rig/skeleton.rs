@@ -109,7 +109,7 @@ pub fn template_frame(seq: &Sequence) -> usize {
 }
 
 /// Options of skeleton construction (defaults are the paper's).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SkeletonOptions {
     /// Farthest-point sample size of the dense tree.
     pub samples: usize,
