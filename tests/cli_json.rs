@@ -64,5 +64,10 @@ fn every_json_flag_prints_one_document() {
         &s(&root.join("a.usda")), "--preview", &s(&root.join("a.png")), "--json",
     ]);
     assert_eq!(export["preview"], s(&root.join("a.png")), "{export}");
+    let bench = one_document(&[
+        "bench", "render", "--sizes", "16", "--gaussians", "100", "--threads", "1",
+        "--repeats", "1", "--no-wgpu", "--json",
+    ]);
+    assert_eq!(bench["rows"].as_array().map(Vec::len), Some(1), "{bench}");
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -150,7 +150,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 /// Arguments of `riggs bench render`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  riggs bench render\n  riggs bench render --sizes 400 --gaussians 50k --threads 2\n  riggs bench render --json > bench.jsonl"
+    after_help = "Examples:\n  riggs bench render\n  riggs bench render --sizes 400 --gaussians 50k --threads 2\n  riggs bench render --json > bench.json"
 )]
 pub struct BenchArgs {
     /// Square image sides, comma-separated.
@@ -177,7 +177,7 @@ pub struct BenchArgs {
     /// Skip the wgpu rows.
     #[arg(long)]
     pub no_wgpu: bool,
-    /// Print one JSON object per row instead of a table.
+    /// Print one JSON document, {"adapter", "rows": [...]}, instead of a table.
     #[arg(long)]
     pub json: bool,
 }
@@ -231,9 +231,10 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
             "blend/peak"
         );
     }
+    let rows = std::cell::RefCell::new(Vec::new());
     let print = |r: rbench::Row| {
         if a.json {
-            println!("{}", serde_json::to_string(&r).unwrap_or_default());
+            rows.borrow_mut().push(r);
         } else {
             // The wgpu rows have no CPU-side breakdown.
             let cpu = r.backend == "cpu";
@@ -268,16 +269,22 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
     if !a.no_cpu {
         rbench::run_cpu(&cfg, print)?;
     }
+    let mut adapter = None;
     if !a.no_wgpu {
         match render::gpu::Gpu::new()? {
             Some(gpu) => {
                 if !a.json {
                     println!("wgpu adapter: {}", gpu.adapter);
                 }
+                adapter = Some(gpu.adapter.clone());
                 rbench::run_wgpu(&cfg, &gpu, print)?;
             }
             None => eprintln!("no wgpu adapter: wgpu rows skipped"),
         }
+    }
+    if a.json {
+        let doc = serde_json::json!({"adapter": adapter, "rows": rows.into_inner()});
+        println!("{doc}");
     }
     Ok(())
 }

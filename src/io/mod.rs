@@ -6,7 +6,6 @@ pub mod bvh;
 pub mod dnerf;
 pub mod gaussian_ply;
 pub mod gltf;
-mod gltf_indices;
 pub mod ground_truth;
 pub mod mesh_seq;
 pub mod motion;

@@ -109,7 +109,7 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
-            // 6000 -> 9000 once the renderer became ~3x faster (~40 ms an iteration).
+            // Most of the test PSNR is reached by then (docs/RESULTS.md, speed against error).
             iterations: 9000,
             nodes: 512,
             init_gaussians: 8000,
@@ -138,11 +138,9 @@ impl Default for TrainConfig {
             random_background: false,
             hull_resolution: 64,
             // The first 13 times, unless the hull of every view covers its silhouettes
-            // better. Against every view, default preset: quadruped 26.67 -> 28.76 dB,
-            // jumpingjack 19 -> 17 joints at CD-J2J 4.45 -> 3.72 %, CesiumMan CD-J2J 7.90
-            // -> 5.76 %; quick preset, node PSNR means over seeds 0 / 1 / 2: quadruped
-            // 24.66 -> 29.39 dB, jumpingjack 29.00 -> 29.81, robotarm 21.71 -> 22.22,
-            // walker 19.70 -> 19.63. The snake keeps every view (13 times: -1.1 dB).
+            // better: the hull of every view keeps only what most poses share, so moving
+            // limbs must grow back; a fast snake leaves a window no common core
+            // (docs/EXPERIMENTS.md, "The initial hull").
             hull_times: 13,
             hull_compare: true,
             seed: 0,
@@ -154,8 +152,7 @@ impl TrainConfig {
     /// A short run for demos and CI-sized checks.
     pub fn quick() -> Self {
         TrainConfig {
-            // Iterations were the largest lever at 100x100 (jumpingjack 1500: 28.2 dB,
-            // 3000: 29.5 dB), and an iteration costs ~10 ms here.
+            // Iterations were the largest lever at 100x100, where an iteration is cheap.
             iterations: 3000,
             nodes: 256,
             init_gaussians: 3000,
@@ -165,10 +162,8 @@ impl TrainConfig {
             pos_freqs: 8,
             time_freqs: 6,
             hull_resolution: 48,
-            // 8x the default's: the small MLP lagged behind in short runs (jumpingjack test
-            // PSNR at 1500 iterations 25.8 -> 28.2 dB, quadruped 20.9 -> 23.0, walker
-            // unchanged); on the default preset it helped at 2000 iterations (27.4 -> 27.9)
-            // but not at 6000 (28.9 -> 28.6).
+            // 8x the default's: the small MLP lags behind in short runs; the long default
+            // run does better with the slower rate (docs/EXPERIMENTS.md).
             lr_mlp: 6.4e-3,
             ..Self::default()
         }

@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Measures riggs' current figures and rewrites docs/RESULTS.md from them.
+#
+#   bash tools/results.sh [--only rig,video,quick,render,export,recon] [--out DIR]
+#
+# Sections (each writes DIR/<section>/ with its JSON and a meta.json naming the commit, the
+# CPU and the date, so a section re-run alone keeps the others' stamps):
+#   rig     riggs rig on the shared glTF assets and the synthetic zoo (known motion)
+#   video   riggs run, default preset, on the zoo and the CesiumMan video (about an hour on 2 cores)
+#   quick   riggs run --quick on the same
+#   render  riggs bench render (CPU rows; wgpu rows when an adapter is found)
+#   export  riggs bench export
+#   recon   riggs bench recon (jumpingjack, quick and default)
+# Default: every section. Needs ../shared for the glTF assets, the walker's BVH and CesiumMan.
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$ROOT"
+OUT="$ROOT/target/results"
+ONLY="rig,video,quick,render,export,recon"
+while [[ $# -gt 0 ]]; do
+  case $1 in
+    --only) ONLY=$2; shift 2 ;;
+    --out) OUT=$2; shift 2 ;;
+    *) echo "results.sh: unknown argument $1" >&2; exit 2 ;;
+  esac
+done
+SHARED="$ROOT/../shared"
+cargo build --release
+BIN="$OUT/riggs"
+mkdir -p "$OUT"
+# A copy, so that a rebuild during a long measurement cannot swap the binary under it.
+cp target/release/riggs "$BIN"
+COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- src exporters shaders Cargo.toml Cargo.lock || echo "+dirty")
+CPU=$(lscpu | sed -n 's/^Model name: *//p' | head -1)
+CORES=$(nproc)
+want() { [[ ",$ONLY," == *",$1,"* ]]; }
+stamp() {
+  mkdir -p "$OUT/$1"
+  printf '{"commit": "%s", "cpu": "%s", "cores": %s, "date": "%s", "command": "%s"}\n' \
+    "$COMMIT" "$CPU" "$CORES" "$(date -u +%Y-%m-%dT%H:%MZ)" "$2" > "$OUT/$1/meta.json"
+}
+ZOO="snake jumpingjack quadruped robotarm walker"
+synth_zoo() {
+  for c in $ZOO; do
+    [[ -f "$OUT/data/$c/transforms_train.json" ]] || "$BIN" -q synth --creature "$c" --out "$OUT/data/$c"
+  done
+}
+timed() { # timed NAME JSON -- command...: the command's stdout to JSON, its peak memory to NAME.time
+  local name=$1 json=$2; shift 3
+  /usr/bin/time -f '%M %e' -o "$name.time" "$@" > "$json"
+}
+
+if want rig; then
+  stamp rig "riggs rig INPUT --out DIR --json"
+  synth_zoo
+  for inp in "$SHARED/data/gltf/CesiumMan.glb" "$SHARED/data/gltf/RiggedFigure.glb"; do
+    n=$(basename "$inp" .glb)
+    "$BIN" -q rig "$inp" --out "$OUT/rig/$n" --json > "$OUT/rig/$n.json"
+  done
+  for c in $ZOO; do "$BIN" -q rig "$OUT/data/$c" --out "$OUT/rig/$c" --json > "$OUT/rig/$c.json"; done
+fi
+for preset in video quick; do
+  want $preset || continue
+  flag=""; [[ $preset == quick ]] && flag="--quick"
+  stamp $preset "riggs run DATASET --out DIR $flag --json"
+  synth_zoo
+  for c in $ZOO; do
+    timed "$OUT/$preset/$c" "$OUT/$preset/$c.json" -- "$BIN" -q run "$OUT/data/$c" --out "$OUT/$preset/$c" $flag --json
+  done
+  timed "$OUT/$preset/cesiumman" "$OUT/$preset/cesiumman.json" -- \
+    "$BIN" -q run "$SHARED/data/video/cesiumman" --out "$OUT/$preset/cesiumman" $flag --json
+done
+if want render; then
+  stamp render "riggs bench render --sizes 200,400,800 --gaussians 10k,50k,100k --json"
+  "$BIN" bench render --sizes 200,400,800 --gaussians 10k,50k,100k --json > "$OUT/render/bench.json"
+fi
+if want export; then
+  stamp export "riggs bench export"
+  "$BIN" bench export > "$OUT/export/bench.txt"
+fi
+if want recon; then
+  stamp recon "riggs bench recon --out DIR"
+  "$BIN" -q bench recon --out "$OUT/recon" > "$OUT/recon/bench.txt"
+fi
+.venv/bin/python tools/results_md.py "$OUT" > docs/RESULTS.md
+echo "results.sh: wrote docs/RESULTS.md from $OUT"
