@@ -8,7 +8,11 @@ use riggs::progress::Event;
 use std::path::PathBuf;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let out = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "out/example".into()));
+    let out = PathBuf::from(
+        std::env::args()
+            .nth(1)
+            .unwrap_or_else(|| "out/example".into()),
+    );
     let video = out.join("video");
     let creature = riggs::synth::build("jumpingjack", std::path::Path::new("-"))?;
     let opt = riggs::synth::DatasetOptions {

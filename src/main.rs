@@ -37,7 +37,8 @@ mod tests {
 
     #[test]
     fn riggs_rig_without_flags_fits_with_the_library_defaults() {
-        let cli = crate::cli::Cli::try_parse_from(["riggs", "rig", "in.glb", "--out", "r"]).unwrap();
+        let cli =
+            crate::cli::Cli::try_parse_from(["riggs", "rig", "in.glb", "--out", "r"]).unwrap();
         let crate::cli::Command::Rig(a) = cli.command else {
             panic!("not the rig command")
         };

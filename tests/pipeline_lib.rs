@@ -46,7 +46,15 @@ fn the_pipeline_runs_in_process_and_reports() {
     assert_eq!(report.up["axis"], "+y");
     assert_eq!(report.finetune.iterations, 10);
     assert!(report.export.keys_after > 0);
-    for f in ["asset.glb", "asset.usda", "asset.png", "metrics.json", "recon/recon.json", "rig/rig.json", "rig/skeleton.png"] {
+    for f in [
+        "asset.glb",
+        "asset.usda",
+        "asset.png",
+        "metrics.json",
+        "recon/recon.json",
+        "rig/rig.json",
+        "rig/skeleton.png",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     // metrics.json is the report.
@@ -57,12 +65,33 @@ fn the_pipeline_runs_in_process_and_reports() {
     let ev = events.into_inner().unwrap();
     let advanced = ev
         .iter()
-        .filter(|e| matches!(e, Event::Advance { step: "reconstruct", .. }))
+        .filter(|e| {
+            matches!(
+                e,
+                Event::Advance {
+                    step: "reconstruct",
+                    ..
+                }
+            )
+        })
         .count();
     assert!(advanced >= 40, "{advanced} reconstruct events");
     for step in ["reconstruct", "rig", "fine-tune"] {
-        assert!(ev.contains(&Event::Start { step, total: match step { "reconstruct" => 40, "fine-tune" => 10, _ => 0 } }), "{step} never started");
-        assert!(ev.contains(&Event::Finish { step }), "{step} never finished");
+        assert!(
+            ev.contains(&Event::Start {
+                step,
+                total: match step {
+                    "reconstruct" => 40,
+                    "fine-tune" => 10,
+                    _ => 0,
+                }
+            }),
+            "{step} never started"
+        );
+        assert!(
+            ev.contains(&Event::Finish { step }),
+            "{step} never finished"
+        );
     }
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -71,9 +100,14 @@ fn the_pipeline_runs_in_process_and_reports() {
 fn bad_settings_are_refused_before_reading() {
     let mut cfg = tiny();
     cfg.recon.train.iterations = 0;
-    let e = run(Path::new("/nonexistent"), Path::new("/nonexistent-out"), &cfg, &riggs::progress::silent)
-        .unwrap_err()
-        .to_string();
+    let e = run(
+        Path::new("/nonexistent"),
+        Path::new("/nonexistent-out"),
+        &cfg,
+        &riggs::progress::silent,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("--iterations"), "{e}");
 }
 
@@ -93,8 +127,30 @@ fn a_folder_name_that_is_not_utf8_works_end_to_end() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
     let os = |s: &'static str| std::ffi::OsStr::new(s);
-    riggs(&[os("synth"), os("--creature"), os("snake"), os("--frames"), os("6"), os("--size"), os("24"), os("--samples"), os("1"), os("--out"), data.as_os_str()]);
-    riggs(&[os("run"), data.as_os_str(), os("--out"), out.as_os_str(), os("--quick"), os("--iterations"), os("20"), os("--finetune"), os("5")]);
+    riggs(&[
+        os("synth"),
+        os("--creature"),
+        os("snake"),
+        os("--frames"),
+        os("6"),
+        os("--size"),
+        os("24"),
+        os("--samples"),
+        os("1"),
+        os("--out"),
+        data.as_os_str(),
+    ]);
+    riggs(&[
+        os("run"),
+        data.as_os_str(),
+        os("--out"),
+        out.as_os_str(),
+        os("--quick"),
+        os("--iterations"),
+        os("20"),
+        os("--finetune"),
+        os("5"),
+    ]);
     for f in ["asset.glb", "asset.usda", "asset.png", "metrics.json"] {
         assert!(out.join(f).is_file(), "{f} missing under a non-UTF-8 path");
     }

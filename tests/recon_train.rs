@@ -1,8 +1,8 @@
 //! A tiny reconstruction end to end: views rendered from a known moving Gaussian scene at
 //! 32x32, training improves PSNR, a killed run resumes from its checkpoint.
 
-use riggs::recon::data::View;
 use riggs::progress::silent;
+use riggs::recon::data::View;
 use riggs::recon::driver::{fit, FitOptions};
 use riggs::recon::silhouette::{Mask, Skeleton2d};
 use riggs::recon::train::{evaluate, TrainConfig, Trainer};

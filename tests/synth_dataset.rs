@@ -117,7 +117,9 @@ fn out_of_range_options_are_errors() {
             "--samples",
         ),
     ] {
-        let e = synth::write(&d, &c, &opt, &riggs::progress::silent).unwrap_err().to_string();
+        let e = synth::write(&d, &c, &opt, &riggs::progress::silent)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(needle), "{e}");
     }
     assert!(!d.exists());
@@ -157,7 +159,13 @@ fn cli_lists_the_zoo_writes_a_dataset_and_fails_cleanly() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("8 joints"));
-    assert_eq!(dnerf::read(&d, riggs::scene::up::UpChoice::Auto).unwrap().split("train").len(), 4);
+    assert_eq!(
+        dnerf::read(&d, riggs::scene::up::UpChoice::Auto)
+            .unwrap()
+            .split("train")
+            .len(),
+        4
+    );
     std::fs::remove_dir_all(&d).unwrap();
     for (args, needle) in [
         (

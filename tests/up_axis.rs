@@ -33,12 +33,31 @@ fn run_in_world(root: &Path, name: &str, up: &str) -> (PathBuf, serde_json::Valu
     let out = root.join(format!("run-{name}"));
     let s = |p: &Path| p.to_string_lossy().into_owned();
     riggs(&[
-        "synth", "--creature", "jumpingjack", "--frames", "10", "--size", "32", "--samples",
-        "1", "--up", up, "--out", &s(&data),
+        "synth",
+        "--creature",
+        "jumpingjack",
+        "--frames",
+        "10",
+        "--size",
+        "32",
+        "--samples",
+        "1",
+        "--up",
+        up,
+        "--out",
+        &s(&data),
     ]);
     let o = riggs(&[
-        "run", &s(&data), "--out", &s(&out), "--quick", "--iterations", "60", "--finetune",
-        "20", "--json",
+        "run",
+        &s(&data),
+        "--out",
+        &s(&out),
+        "--quick",
+        "--iterations",
+        "60",
+        "--finetune",
+        "20",
+        "--json",
     ]);
     let text = String::from_utf8_lossy(&o.stdout);
     let metrics = serde_json::from_str(text.lines().last().expect("a JSON line")).expect("JSON");
@@ -60,8 +79,16 @@ fn every_world_gives_the_same_upright_asset() {
     let reference = rest_joints(&y_run);
     let rig = riggs::rig::Rig::load(&y_run.join("rig")).unwrap();
     let diagonal = riggs::scene::bbox_diagonal(&rig.rest_points) as f32;
-    let tilt = format!("0,{},{}", 30f64.to_radians().cos(), 30f64.to_radians().sin());
-    for (name, up, axis) in [("z", "z", "+z"), ("x", "x", "+x"), ("tilt", tilt.as_str(), "")] {
+    let tilt = format!(
+        "0,{},{}",
+        30f64.to_radians().cos(),
+        30f64.to_radians().sin()
+    );
+    for (name, up, axis) in [
+        ("z", "z", "+z"),
+        ("x", "x", "+x"),
+        ("tilt", tilt.as_str(), ""),
+    ] {
         let (run, m) = run_in_world(&root, name, up);
         if axis.is_empty() {
             assert!(m["up"]["axis"].is_null(), "{name}: {}", m["up"]);
@@ -86,7 +113,10 @@ fn every_world_gives_the_same_upright_asset() {
         // Scored against the truth turned the same way: the same figures.
         for k in ["cd_j2j_pct", "psnr_nodes", "psnr_skinned", "joints"] {
             let (a, b) = (m[k].as_f64().unwrap(), y[k].as_f64().unwrap());
-            assert!((a - b).abs() <= 1e-3 * b.abs().max(1.0), "{name}: {k} {a} vs {b}");
+            assert!(
+                (a - b).abs() <= 1e-3 * b.abs().max(1.0),
+                "{name}: {k} {a} vs {b}"
+            );
         }
         if !axis.is_empty() {
             // A quarter turn only moves and negates coordinates: the same file, bit for bit.
@@ -103,8 +133,19 @@ fn info_names_the_axis_and_up_overrides_it() {
     let data = root.join("data");
     let d = data.to_string_lossy().into_owned();
     riggs(&[
-        "synth", "--creature", "snake", "--frames", "4", "--size", "16", "--samples", "1", "--up",
-        "-z", "--out", &d,
+        "synth",
+        "--creature",
+        "snake",
+        "--frames",
+        "4",
+        "--size",
+        "16",
+        "--samples",
+        "1",
+        "--up",
+        "-z",
+        "--out",
+        &d,
     ]);
     let info = |extra: &[&str]| -> serde_json::Value {
         let mut args = vec!["info", d.as_str(), "--json"];

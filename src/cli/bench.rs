@@ -1,10 +1,10 @@
+use super::progress::Ui;
+use anyhow::Context;
+use riggs::synth::DatasetOptions;
 use riggs_exporters::reduce::{reduce, ReduceOptions};
 use riggs_exporters::{
     Channel, ChannelValues, Clip, ExportOptions, Influences, Joint, SkinnedAsset, Splats, Trs,
 };
-use super::progress::Ui;
-use anyhow::Context;
-use riggs::synth::DatasetOptions;
 use std::path::PathBuf;
 use std::time::Instant;
 

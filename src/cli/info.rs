@@ -21,7 +21,8 @@ pub struct Args {
 
 /// Runs `riggs info`.
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let v = describe(&a.path, a.up).with_context(|| format!("cannot describe {}", a.path.display()))?;
+    let v =
+        describe(&a.path, a.up).with_context(|| format!("cannot describe {}", a.path.display()))?;
     let mut text = String::new();
     if a.json {
         text = serde_json::to_string_pretty(&v)? + "\n";

@@ -82,7 +82,11 @@ pub enum Labels {
 impl Args {
     /// The library's options with these arguments, after range checks.
     pub fn options(&self) -> anyhow::Result<RigOptions> {
-        anyhow::ensure!((1..=16).contains(&self.k), "--k {} must be in 1..=16", self.k);
+        anyhow::ensure!(
+            (1..=16).contains(&self.k),
+            "--k {} must be in 1..=16",
+            self.k
+        );
         anyhow::ensure!(
             (1..=100).contains(&self.iters),
             "--iters {} must be in 1..=100",

@@ -1,6 +1,6 @@
+use super::progress::Ui;
 use anyhow::Context;
 use riggs::synth::{self, Background, DatasetOptions, ZOO};
-use super::progress::Ui;
 use std::path::PathBuf;
 
 /// Arguments of `riggs synth`.
@@ -62,9 +62,13 @@ fn parse_direction(s: &str) -> Result<glam::DVec3, String> {
         .split(',')
         .map(|x| x.trim().parse::<f64>())
         .collect::<Result<_, _>>()
-        .map_err(|_| format!("{s:?} is neither an axis (x, y, z, -x, -y, -z) nor three numbers x,y,z"))?;
+        .map_err(|_| {
+            format!("{s:?} is neither an axis (x, y, z, -x, -y, -z) nor three numbers x,y,z")
+        })?;
     match v[..] {
-        [x, y, z] if (x * x + y * y + z * z).sqrt() > 1e-6 && [x, y, z].iter().all(|c| c.is_finite()) => {
+        [x, y, z]
+            if (x * x + y * y + z * z).sqrt() > 1e-6 && [x, y, z].iter().all(|c| c.is_finite()) =>
+        {
             Ok(glam::DVec3::new(x, y, z))
         }
         _ => Err(format!("{s:?}: want three finite numbers, not all zero")),

@@ -128,7 +128,8 @@ impl Reconstruction {
         let bg = tr.config.background;
         for (i, v) in data.test.iter().take(3).enumerate() {
             let b = tr.model.motion(&[v.time]);
-            let r = crate::render::forward(&tr.model.deformed_gaussians(&b.motions[0]), &v.camera, bg)?;
+            let r =
+                crate::render::forward(&tr.model.deformed_gaussians(&b.motions[0]), &v.camera, bg)?;
             save_beside(&dir.join(format!("test_{i}.png")), &r.rgb, v)?;
         }
         crate::io::gaussian_ply::write(&dir.join("gaussians.ply"), &tr.model.canonical())?;

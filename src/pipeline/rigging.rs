@@ -34,12 +34,13 @@ pub fn rig(
         .collect();
     seq.times.clone_from(&seconds);
     nodes.times = seconds;
-    let mut res = rig_motion(&seq, Some(&nodes), None, Some(model.canonical()), opts).map_err(
-        |source| PipelineError::Rig {
-            path: data.root.clone(),
-            source,
-        },
-    )?;
+    let mut res =
+        rig_motion(&seq, Some(&nodes), None, Some(model.canonical()), opts).map_err(|source| {
+            PipelineError::Rig {
+                path: data.root.clone(),
+                source,
+            }
+        })?;
     if let Some(g) = &mut res.rig.gaussians {
         g.positions = res.rig.rest_points.clone();
     }
@@ -73,15 +74,27 @@ pub fn finetune_rig(
     };
     let train = &rec.trainer.config;
     let mut model = SkinnedModel::from_rig(rig).map_err(err)?;
-    let before = evaluate_skinned(&model, &data.test, train.background, data.duration.seconds, None)?;
+    let before = evaluate_skinned(
+        &model,
+        &data.test,
+        train.background,
+        data.duration.seconds,
+        None,
+    )?;
     let cfg = FinetuneConfig {
         background: train.background,
         mask_weight: train.mask_weight,
         seed: train.seed,
         ..cfg.clone()
     };
-    let stats = finetune(&mut model, &data.train, data.duration.seconds, &cfg, progress)
-        .map_err(err)?;
+    let stats = finetune(
+        &mut model,
+        &data.train,
+        data.duration.seconds,
+        &cfg,
+        progress,
+    )
+    .map_err(err)?;
     model.write_into(rig);
     Ok(Finetuned {
         model,
@@ -156,7 +169,12 @@ pub fn score(
         let mut jg = joints_gt::read(&joints_json).map_err(PipelineError::GroundTruth)?;
         jg.turn(&data.world);
         let rest_time = times[rig.rest_frame.min(times.len() - 1)];
-        match jg.compare("train", rest_time, &rig.skeleton.rest, &rig.skeleton.parents) {
+        match jg.compare(
+            "train",
+            rest_time,
+            &rig.skeleton.rest,
+            &rig.skeleton.parents,
+        ) {
             Some([j2j, j2b, b2b, heads]) => {
                 let d = if metrics.diagonal > 0.0 {
                     metrics.diagonal

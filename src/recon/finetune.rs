@@ -746,7 +746,9 @@ mod tests {
             ..cfg
         };
         assert_eq!(
-            finetune(&mut model, &views, 1.0, &none, &crate::progress::silent).unwrap().iterations,
+            finetune(&mut model, &views, 1.0, &none, &crate::progress::silent)
+                .unwrap()
+                .iterations,
             0
         );
         assert_eq!(model.gaussians, truth.gaussians);
@@ -756,6 +758,13 @@ mod tests {
         let mut broken = model.clone();
         broken.weights.w.truncate(2);
         broken.weights.bone.truncate(2);
-        assert!(finetune(&mut broken, &views, 1.0, &FinetuneConfig::default(), &crate::progress::silent).is_err());
+        assert!(finetune(
+            &mut broken,
+            &views,
+            1.0,
+            &FinetuneConfig::default(),
+            &crate::progress::silent
+        )
+        .is_err());
     }
 }

@@ -198,7 +198,10 @@ impl WorldUp {
             return None;
         }
         let (up, source) = match horizon_normal(cam_to_world.iter().map(|m| col(m, 0))) {
-            Some(n) => (if n.dot(mean) < 0.0 { -n } else { n }, UpSource::CameraHorizon),
+            Some(n) => (
+                if n.dot(mean) < 0.0 { -n } else { n },
+                UpSource::CameraHorizon,
+            ),
             None => (mean, UpSource::Cameras),
         };
         Some(match Axis::near(up, SNAP_DEGREES) {
@@ -234,7 +237,9 @@ impl WorldUp {
     pub fn choose(choice: UpChoice, cam_to_world: &[DMat4]) -> Self {
         match choice {
             UpChoice::Axis(a) => WorldUp::from_axis(a),
-            UpChoice::Auto => WorldUp::from_cameras(cam_to_world).unwrap_or_else(WorldUp::unchanged),
+            UpChoice::Auto => {
+                WorldUp::from_cameras(cam_to_world).unwrap_or_else(WorldUp::unchanged)
+            }
         }
     }
 
@@ -394,7 +399,10 @@ mod tests {
             let r = a.to_y();
             assert_eq!(r * a.vector(), DVec3::Y, "{a}");
             assert!((r.determinant() - 1.0).abs() == 0.0, "{a} is a rotation");
-            assert!(r.to_cols_array().iter().all(|x| [0.0, 1.0, -1.0].contains(x)));
+            assert!(r
+                .to_cols_array()
+                .iter()
+                .all(|x| [0.0, 1.0, -1.0].contains(x)));
             assert_eq!(a.to_string().parse::<Axis>().unwrap(), a);
         }
         // +Z up is Blender's world: its (x, y, z) is glTF's (x, z, -y).
@@ -441,7 +449,10 @@ mod tests {
         assert!((w.tilt_degrees() - 30.0).abs() < 1e-4);
         // The minimal rotation back is the inverse of the tilt.
         let tilt = DMat3::from_rotation_x(30f64.to_radians());
-        assert!((w.rotation * tilt - DMat3::IDENTITY).to_cols_array().iter().all(|x| x.abs() < 1e-6));
+        assert!((w.rotation * tilt - DMat3::IDENTITY)
+            .to_cols_array()
+            .iter()
+            .all(|x| x.abs() < 1e-6));
     }
 
     #[test]
@@ -476,7 +487,10 @@ mod tests {
             let r = rotation_to_y(u);
             assert!((r * u.normalize() - DVec3::Y).length() < 1e-9, "{u}");
             assert!((r.determinant() - 1.0).abs() < 1e-9);
-            assert!((r * r.transpose() - DMat3::IDENTITY).to_cols_array().iter().all(|x| x.abs() < 1e-9));
+            assert!((r * r.transpose() - DMat3::IDENTITY)
+                .to_cols_array()
+                .iter()
+                .all(|x| x.abs() < 1e-9));
         }
     }
 
@@ -493,9 +507,14 @@ mod tests {
         let seen_turned = turned.inverse().transform_point3(p_turned);
         assert!((seen - seen_turned).length() < 1e-6);
         // A map of the world onto itself: turn, map, turn back.
-        let m = Mat4::from_rotation_translation(glam::Quat::from_rotation_x(0.4), Vec3::new(1.0, 0.0, 0.0));
+        let m = Mat4::from_rotation_translation(
+            glam::Quat::from_rotation_x(0.4),
+            Vec3::new(1.0, 0.0, 0.0),
+        );
         let q = Vec3::from(w.point(m.transform_point3(p).to_array()));
-        let q2 = w.world_map(m).transform_point3(Vec3::from(w.point(p.to_array())));
+        let q2 = w
+            .world_map(m)
+            .transform_point3(Vec3::from(w.point(p.to_array())));
         assert!((q - q2).length() < 1e-6);
     }
 }

@@ -7,13 +7,13 @@ use super::creature::{train_times, Creature};
 use super::raster::{render, RasterOptions};
 use super::SynthError;
 use crate::io::dnerf::{self, FrameOut, RgbaImage};
+use crate::progress::{Event, Progress};
 use crate::scene::up::{UpSource, WorldUp};
 use crate::scene::Camera;
 use glam::Vec3;
-use crate::progress::{Event, Progress};
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Horizontal field of view of every camera (a 50 mm lens on a 36 mm sensor).
 pub const CAMERA_ANGLE_X: f32 = 0.691_111_2;
