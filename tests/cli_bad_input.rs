@@ -137,6 +137,10 @@ fn sample_refuses_bad_arguments_and_writes_nothing() {
     std::fs::remove_dir_all(&d).unwrap();
 }
 
+/// A quarter turn's quaternion component rounded to four digits, as files store it.
+#[allow(clippy::approx_constant)]
+const QUARTER_TURN: f32 = 0.7071;
+
 /// A skinned, animated triangle as .gltf JSON with an embedded buffer; `edit` breaks it.
 /// Accessors: 0 POSITION, 1 JOINTS_0, 2 WEIGHTS_0, 3 inverse binds, 4 key times, 5 rotations.
 fn triangle_gltf(
@@ -155,7 +159,7 @@ fn triangle_gltf(
         f(&[0.5, 0.5, 0.0, 0.0, 0.5, 0.5, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]),
         f(&inverse_binds.concat()),
         f(&[0.0, last_key]),
-        f(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.7071, 0.0, 0.7071]),
+        f(&[0.0, 0.0, 0.0, 1.0, 0.0, QUARTER_TURN, 0.0, QUARTER_TURN]),
     ];
     let mut views = Vec::new();
     let mut off = 0;

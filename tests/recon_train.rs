@@ -6,9 +6,29 @@ use riggs::recon::data::View;
 use riggs::recon::driver::{fit, FitOptions};
 use riggs::recon::silhouette::{Mask, Skeleton2d};
 use riggs::recon::train::{evaluate, TrainConfig, Trainer};
-use riggs::recon::{checkpoint, rng::Rng};
+use riggs::recon::checkpoint;
 use riggs::render::{self, LogScales, Params};
 use riggs::scene::Camera;
+
+/// A small seeded generator for the test scene (splitmix64, Box-Muller normals).
+struct Rng(u64);
+
+impl Rng {
+    fn new(seed: u64) -> Self {
+        Rng(seed)
+    }
+    fn uniform(&mut self) -> f32 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
+    }
+    fn normal(&mut self) -> f32 {
+        let (u, v) = (self.uniform().max(1e-7), self.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f32::consts::TAU * v).cos()
+    }
+}
 
 /// Two blobs: a red body that stays, a blue arm that swings with time.
 fn scene(t: f32) -> Params<f32> {

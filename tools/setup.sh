@@ -69,6 +69,14 @@ if ! lavapipe_present; then
   lavapipe_present || die "mesa-vulkan-drivers installed but no /usr/share/vulkan/icd.d/lvp_icd*.json"
 fi
 
+# Style checks need rustfmt and clippy beside the toolchain.
+for comp in rustfmt clippy; do
+  if ! cargo "${comp/rustfmt/fmt}" --version >/dev/null 2>&1; then
+    say "adding the $comp component"
+    rustup component add "$comp" || die "cargo ${comp/rustfmt/fmt} is missing and rustup cannot add $comp"
+  fi
+done
+
 # 2. Python venv.
 PYTHON=${RIGGS_PYTHON:-}
 if [[ -z "$PYTHON" ]]; then

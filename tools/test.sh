@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The whole riggs test suite: set-up, cargo build, cargo test, then the Python validators.
+# The whole riggs test suite: set-up, style (fmt, clippy), cargo build, cargo test, then the
+# Python validators.
 # Exits non-zero if any step fails (pytest collecting no test counts as a failure) and closes
 # with one summary line of the counts. Logs go to target/test-logs/.
 set -uo pipefail
@@ -18,6 +19,16 @@ if ! bash tools/setup.sh; then
   echo "test.sh: setup failed" >&2
   echo "total: 0 passed, 1 failed, 0 skipped"
   exit 1
+fi
+
+step "cargo fmt --all --check"
+if ! cargo fmt --all --check 2>&1 | tee "$LOGS/cargo-fmt.log"; then
+  failed_steps+=("cargo fmt --check (run cargo fmt --all)")
+fi
+
+step "cargo clippy --all-targets -- -D warnings"
+if ! cargo clippy --all-targets -- -D warnings 2>&1 | tee "$LOGS/cargo-clippy.log"; then
+  failed_steps+=("cargo clippy")
 fi
 
 step "cargo build"

@@ -60,11 +60,7 @@ pub struct Influences {
 impl Influences {
     /// Number of elements.
     pub fn len(&self) -> usize {
-        if self.k == 0 {
-            0
-        } else {
-            self.weights.len() / self.k
-        }
+        self.weights.len().checked_div(self.k).unwrap_or(0)
     }
     /// True when empty.
     pub fn is_empty(&self) -> bool {

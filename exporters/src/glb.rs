@@ -625,7 +625,7 @@ fn same3(a: &[f32; 3], b: &[f32; 3]) -> bool {
 }
 
 fn pad(v: &mut Vec<u8>, byte: u8) {
-    while v.len() % 4 != 0 {
+    while !v.len().is_multiple_of(4) {
         v.push(byte);
     }
 }

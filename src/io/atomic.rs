@@ -1,3 +1,6 @@
+//! Atomic writes: a temporary file beside the target, then a rename, so nothing is ever
+//! half-written.
+
 use super::IoError;
 use std::io::Write;
 use std::path::Path;

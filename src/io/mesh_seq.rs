@@ -17,7 +17,7 @@ pub fn natural_files(dir: &Path, exts: &[&str]) -> Result<Vec<PathBuf>, IoError>
                     .is_some_and(|e| exts.iter().any(|x| x.eq_ignore_ascii_case(e)))
         })
         .collect();
-    files.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+    files.sort_by_key(|a| natural_key(a));
     Ok(files)
 }
 

@@ -121,8 +121,10 @@ mod tests {
 
     #[test]
     fn minimises_a_quadratic_with_per_group_rates() {
-        let mut adam = Adam::default();
-        adam.eps = 1e-8;
+        let mut adam = Adam {
+            eps: 1e-8,
+            ..Adam::default()
+        };
         let a = adam.add_group("a", 2, 1, 0.05);
         let b = adam.add_group("b", 1, 1, 0.0);
         let mut x = vec![3.0f32, -2.0];

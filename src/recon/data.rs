@@ -88,7 +88,9 @@ fn check_frames(frames: &[Frame]) -> Result<(), DataError> {
             ));
         }
         let c = &f.camera;
-        if ![c.fx, c.fy, c.cx, c.cy].iter().all(|v| v.is_finite()) || !(c.fx > 0.0 && c.fy > 0.0) {
+        let usable =
+            [c.fx, c.fy, c.cx, c.cy].iter().all(|v| v.is_finite()) && c.fx > 0.0 && c.fy > 0.0;
+        if !usable {
             return Err(bad(
                 f,
                 format!("camera intrinsics are not usable: fx {} fy {}", c.fx, c.fy),

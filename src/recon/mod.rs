@@ -2,7 +2,7 @@
 //! from a small MLP, initialised from a visual hull and pulled onto the curve skeleton by
 //! a 2D projection loss against thinned silhouettes.
 
-pub mod adam;
+pub(crate) mod adam;
 pub mod checkpoint;
 pub mod curve;
 pub mod data;
@@ -15,6 +15,6 @@ pub mod model;
 pub mod nodes;
 pub mod photo;
 pub mod project;
-pub mod rng;
+pub(crate) mod rng;
 pub mod silhouette;
 pub mod train;

@@ -409,7 +409,7 @@ pub fn arap(
 /// Farthest-point sampling of `count` rows of `features` (`dim` values per row), starting
 /// from the row farthest from the mean; returns row indices (all rows when count >= rows).
 pub fn farthest_point_sampling(features: &[f32], dim: usize, count: usize) -> Vec<usize> {
-    let n = if dim == 0 { 0 } else { features.len() / dim };
+    let n = features.len().checked_div(dim).unwrap_or(0);
     if count >= n {
         return (0..n).collect();
     }

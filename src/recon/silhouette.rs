@@ -79,6 +79,8 @@ pub fn thin(mask: &Mask) -> Mask {
                         continue;
                     }
                     let (n, e, s, wst) = (p[0], p[2], p[4], p[6]);
+                    // Zhang-Suen's two sub-iterations, written as the paper states them.
+                    #[allow(clippy::nonminimal_bool)]
                     let ok = if pass == 0 {
                         !(n && e && s) && !(e && s && wst)
                     } else {

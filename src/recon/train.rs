@@ -490,7 +490,7 @@ impl Trainer {
         let (w, h) = (cam.width, cam.height);
         let cfg = self.config.clone();
         self.update_learning_rates();
-        if self.iteration > 0 && self.iteration % cfg.rebind_every.max(1) == 0 {
+        if self.iteration > 0 && self.iteration.is_multiple_of(cfg.rebind_every.max(1)) {
             self.model.rebind();
         }
         // A nearby second time for ARAP.
@@ -630,7 +630,7 @@ impl Trainer {
         let it = self.iteration;
         let de = cfg.densify_every.max(1);
         let fr = self.frac();
-        if it % de == 0 && fr > cfg.densify_from && fr <= cfg.densify_until {
+        if it.is_multiple_of(de) && fr > cfg.densify_from && fr <= cfg.densify_until {
             self.densify_and_prune();
         }
         if !self.resampled && fr >= cfg.resample_at {
@@ -816,7 +816,7 @@ mod tests {
 
     #[test]
     fn the_hull_of_every_view_replaces_a_window_that_moves_too_much() {
-        let jump = |k: usize| Vec3::new(if k % 2 == 0 { 0.8 } else { -0.8 }, 0.0, 0.0);
+        let jump = |k: usize| Vec3::new(if k.is_multiple_of(2) { 0.8 } else { -0.8 }, 0.0, 0.0);
         let config = TrainConfig {
             hull_times: 6,
             hull_compare: true,

@@ -600,7 +600,7 @@ mod tests {
             .map(|i| DVec3::new((i as f64).sin(), (i as f64 * 0.7).cos(), i as f64 * 0.1))
             .collect();
         let dst: Vec<DVec3> = src.iter().map(|a| r * *a + t).collect();
-        let f = fit_rigid(&src, &dst, &vec![1.0; 20], DQuat::IDENTITY, 1e-9);
+        let f = fit_rigid(&src, &dst, &[1.0; 20], DQuat::IDENTITY, 1e-9);
         assert!(rot_err(f.r, r) < 1e-9);
         assert!((f.t - t).length() < 1e-9);
     }
@@ -735,7 +735,7 @@ mod tests {
                 &[seed as usize % c, (seed as usize + 3) % c],
                 &mut sc,
             );
-            assert!(f(&warm) <= best + 1e-9 * best.abs().max(1.0));
+            assert!(f(warm) <= best + 1e-9 * best.abs().max(1.0));
             assert!(w.iter().all(|&x| x >= 0.0), "negative weight: {w:?}");
             assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
             assert!(

@@ -13,7 +13,7 @@
 pub mod candidates;
 pub mod fit;
 pub mod labels;
-pub mod math;
+pub(crate) mod math;
 pub mod merge;
 pub mod metrics;
 mod model;

@@ -41,11 +41,7 @@ impl Tracks {
     }
     /// Number of nodes.
     pub fn len(&self) -> usize {
-        if self.frames == 0 {
-            0
-        } else {
-            self.pos.len() / self.frames
-        }
+        self.pos.len().checked_div(self.frames).unwrap_or(0)
     }
     /// True when there are no nodes.
     pub fn is_empty(&self) -> bool {

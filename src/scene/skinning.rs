@@ -15,7 +15,7 @@ pub struct SparseWeights {
 impl SparseWeights {
     /// Keeps the `k` largest of each dense row (`dense[i * joints + j]`) and renormalises.
     pub fn from_dense(dense: &[f32], joints: usize, k: usize) -> Self {
-        let n = if joints == 0 { 0 } else { dense.len() / joints };
+        let n = dense.len().checked_div(joints).unwrap_or(0);
         let mut out = SparseWeights {
             k,
             joints: vec![0; n * k],
@@ -45,11 +45,7 @@ impl SparseWeights {
     }
     /// Number of elements.
     pub fn len(&self) -> usize {
-        if self.k == 0 {
-            0
-        } else {
-            self.weights.len() / self.k
-        }
+        self.weights.len().checked_div(self.k).unwrap_or(0)
     }
     /// True when there are no elements.
     pub fn is_empty(&self) -> bool {
@@ -77,7 +73,7 @@ impl SparseWeights {
     /// Checks sizes, joint range, signs and sums.
     pub fn validate(&self, joints: usize) -> Result<(), SceneError> {
         if self.joints.len() != self.weights.len()
-            || (self.k > 0 && self.weights.len() % self.k != 0)
+            || (self.k > 0 && !self.weights.len().is_multiple_of(self.k))
         {
             return Err(SceneError::Invalid(
                 "skinning joint and weight arrays disagree".into(),

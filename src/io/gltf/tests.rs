@@ -116,6 +116,8 @@ fn triangle_gltf() -> serde_json::Value {
     for v in [1f32, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0] {
         bin.extend(v.to_le_bytes()); // WEIGHTS_0, 48 bytes at 48
     }
+    // A quarter turn rounded to four digits, as files store it.
+    #[allow(clippy::approx_constant)]
     for v in [0f32, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.7071, 0.7071] {
         bin.extend(v.to_le_bytes()); // key times (8 bytes at 96), rotations (32 at 104)
     }

@@ -45,8 +45,10 @@ fn merge_candidates_are_scored_from_the_unmerged_moments_exactly() {
     let pts: Vec<DVec3> = pts.iter().map(|p| *p + off).collect();
     let seq = skin_rigid(&b, &pts, &bone, &bending_poses(b.len(), 8, 0.5), 0.1);
     let targets = frames_of(&seq);
-    let mut o = FitOptions::default();
-    o.hard_init = false;
+    let o = FitOptions {
+        hard_init: false,
+        ..FitOptions::default()
+    };
     let st = fit::fit(&b, &pts, &targets, &o, 2.0);
     let pb = fit::Problem::new(&b, &st.rest, &st.w);
     let fms = pb.frames_moments(&targets);
@@ -320,7 +322,10 @@ fn a_part_hung_on_the_wrong_branch_is_reattached_where_it_turns() {
         bone.push(0);
     }
     for i in 0..40 {
-        let (along, phi) = (0.2 + 0.7 * (i / 4) as f64 / 9.0, (i % 4) as f64 * 1.5708);
+        let (along, phi) = (
+            0.2 + 0.7 * (i / 4) as f64 / 9.0,
+            (i % 4) as f64 * std::f64::consts::FRAC_PI_2,
+        );
         let (u, w) = (0.05 * phi.cos(), 0.05 * phi.sin());
         pts.push(DVec3::new(along, u, w));
         bone.push(1);
