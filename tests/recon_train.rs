@@ -2,11 +2,11 @@
 //! 32x32, training improves PSNR, a killed run resumes from its checkpoint.
 
 use riggs::progress::silent;
+use riggs::recon::checkpoint;
 use riggs::recon::data::View;
 use riggs::recon::driver::{fit, FitOptions};
 use riggs::recon::silhouette::{Mask, Skeleton2d};
 use riggs::recon::train::{evaluate, TrainConfig, Trainer};
-use riggs::recon::checkpoint;
 use riggs::render::{self, LogScales, Params};
 use riggs::scene::Camera;
 
