@@ -79,6 +79,32 @@ pub struct ProxyMesh {
     pub influences: Influences,
     /// Morph target displacements (applied before skinning), one list per target.
     pub morph_targets: Vec<Vec<[f32; 3]>>,
+    /// Unit vertex normals at rest (empty: none written; viewers compute their own).
+    pub normals: Vec<[f32; 3]>,
+    /// Texture coordinates per vertex, v down as in glTF (empty: none).
+    pub uvs: Vec<[f32; 2]>,
+    /// Vertex colours, linear RGB (empty: none): the fallback for tools without textures.
+    pub colors: Vec<[f32; 3]>,
+    /// The surface's material (None: the viewer's default).
+    pub material: Option<Material>,
+}
+
+/// A PBR material with a base-colour texture (glTF metallic-roughness, USD PreviewSurface).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Material {
+    /// Name of the material.
+    pub name: String,
+    /// PNG bytes of the base-colour texture (sRGB), or empty for none: what USD shows.
+    pub base_color_png: Vec<u8>,
+    /// The same texture divided by the mesh's interpolated vertex colours, for glTF, which
+    /// multiplies a base-colour texture by COLOR_0 (empty: the mesh has no vertex colours).
+    pub base_color_over_vertex_png: Vec<u8>,
+    /// Texture side in texels (for checks and reports).
+    pub texture_size: u32,
+    /// Perceptual roughness in [0, 1].
+    pub roughness: f32,
+    /// Metalness in [0, 1].
+    pub metallic: f32,
 }
 
 /// Gaussian splats in the KHR_gaussian_splatting convention (linear scale and opacity).

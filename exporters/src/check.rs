@@ -190,6 +190,55 @@ pub fn check(asset: &SkinnedAsset) -> Result<(), CheckError> {
             }
             finite3(target, &format!("morph target {t}"))?;
         }
+        let n = m.positions.len();
+        for (what, len) in [
+            ("mesh normals", m.normals.len()),
+            ("mesh uvs", m.uvs.len()),
+            ("mesh colors", m.colors.len()),
+        ] {
+            if len != 0 && len != n {
+                return Err(size(what, format!("{len} values for {n} vertices")));
+            }
+        }
+        finite3(&m.normals, "mesh normals")?;
+        finite3(&m.colors, "mesh colors")?;
+        if m.uvs.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(CheckError::NonFinite {
+                place: "mesh uvs".into(),
+            });
+        }
+        if let Some(mat) = &m.material {
+            if !mat.base_color_png.is_empty() && m.uvs.is_empty() {
+                return Err(size(
+                    "mesh material",
+                    "a base-colour texture needs texture coordinates".to_string(),
+                ));
+            }
+            let png = |b: &[u8]| b.is_empty() || b.starts_with(b"\x89PNG\r\n\x1a\n");
+            if !png(&mat.base_color_png) || !png(&mat.base_color_over_vertex_png) {
+                return Err(size(
+                    "mesh material",
+                    "a base-colour texture is not a PNG".to_string(),
+                ));
+            }
+            if !mat.base_color_png.is_empty()
+                && !m.colors.is_empty()
+                && mat.base_color_over_vertex_png.is_empty()
+            {
+                return Err(size(
+                    "mesh material",
+                    "glTF multiplies the texture by the vertex colours: give the texture divided by them".to_string(),
+                ));
+            }
+            for (what, v) in [("roughness", mat.roughness), ("metallic", mat.metallic)] {
+                if !(0.0..=1.0).contains(&v) {
+                    return Err(size(
+                        "mesh material",
+                        format!("{what} {v} is outside [0, 1]"),
+                    ));
+                }
+            }
+        }
     }
     if let Some(s) = &asset.splats {
         check_splats(s, nj)?;

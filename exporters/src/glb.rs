@@ -58,6 +58,7 @@ pub fn write_glb(asset: &SkinnedAsset, opts: &ExportOptions) -> Result<Vec<u8>, 
 
     // The skinned node's primitives: the proxy mesh, then skinned splats.
     let mut skinned_prims: Vec<Value> = Vec::new();
+    let mut materials: Option<(Value, Option<(Value, Value, Value)>)> = None;
     let mut mesh_extras: Option<Value> = None;
     let mut morph_count = 0;
     if let Some(m) = a.mesh.as_ref().filter(|m| !m.positions.is_empty()) {
@@ -73,9 +74,28 @@ pub fn write_glb(asset: &SkinnedAsset, opts: &ExportOptions) -> Result<Vec<u8>, 
             joint_type,
             opts.weight_format,
         );
+        if !m.normals.is_empty() {
+            attrs.insert(
+                "NORMAL".into(),
+                json!(b.vec3(&m.normals, Some(ARRAY_BUFFER), false)),
+            );
+        }
+        if !m.uvs.is_empty() {
+            attrs.insert("TEXCOORD_0".into(), json!(b.vec2(&m.uvs)));
+        }
+        if !m.colors.is_empty() {
+            attrs.insert(
+                "COLOR_0".into(),
+                json!(b.vec3(&m.colors, Some(ARRAY_BUFFER), false)),
+            );
+        }
         let mut prim = Map::new();
         prim.insert("attributes".into(), Value::Object(attrs));
         prim.insert("mode".into(), json!(4));
+        if let Some(mat) = &m.material {
+            prim.insert("material".into(), json!(0));
+            materials = material_json(&mut b, mat, !m.colors.is_empty());
+        }
         if !m.indices.is_empty() {
             prim.insert(
                 "indices".into(),
@@ -234,6 +254,14 @@ pub fn write_glb(asset: &SkinnedAsset, opts: &ExportOptions) -> Result<Vec<u8>, 
     }
     if !skins.is_empty() {
         root_json.insert("skins".into(), json!(skins));
+    }
+    if let Some((material, texture)) = materials {
+        root_json.insert("materials".into(), json!([material]));
+        if let Some((image, tex, sampler)) = texture {
+            root_json.insert("images".into(), json!([image]));
+            root_json.insert("textures".into(), json!([tex]));
+            root_json.insert("samplers".into(), json!([sampler]));
+        }
     }
     if !animations.is_empty() {
         root_json.insert("animations".into(), json!(animations));
@@ -481,6 +509,35 @@ fn splat_attributes(
     attrs
 }
 
+/// The material, and (image, texture, sampler) when it has a base-colour texture (embedded
+/// as a PNG buffer view, sampled linearly and clamped so charts do not wrap).
+fn material_json(
+    b: &mut Builder,
+    m: &crate::asset::Material,
+    with_colors: bool,
+) -> Option<(Value, Option<(Value, Value, Value)>)> {
+    let mut pbr = json!({"metallicFactor": m.metallic, "roughnessFactor": m.roughness});
+    // glTF multiplies the texture by COLOR_0: with vertex colours, the divided texture.
+    let png = if with_colors {
+        &m.base_color_over_vertex_png
+    } else {
+        &m.base_color_png
+    };
+    let texture = (!png.is_empty()).then(|| {
+        let view = b.view(|o| o.extend_from_slice(png), None);
+        pbr["baseColorTexture"] = json!({"index": 0, "texCoord": 0});
+        (
+            json!({"bufferView": view, "mimeType": "image/png", "name": format!("{}_base_color", m.name)}),
+            json!({"sampler": 0, "source": 0}),
+            json!({"magFilter": 9729, "minFilter": 9729, "wrapS": 33071, "wrapT": 33071}),
+        )
+    });
+    Some((
+        json!({"name": m.name, "pbrMetallicRoughness": pbr}),
+        texture,
+    ))
+}
+
 fn splat_primitive(attrs: Map<String, Value>) -> Value {
     json!({
         "attributes": attrs,
@@ -541,6 +598,14 @@ impl Builder {
         );
         let mm = bounds.then(|| min_max(v.iter().map(|p| p.as_slice()), 3));
         self.accessor(view, FLOAT, v.len(), "VEC3", mm, false)
+    }
+
+    fn vec2(&mut self, v: &[[f32; 2]]) -> usize {
+        let view = self.view(
+            |o| v.iter().flatten().for_each(|x| o.extend(x.to_le_bytes())),
+            Some(ARRAY_BUFFER),
+        );
+        self.accessor(view, FLOAT, v.len(), "VEC2", None, false)
     }
 
     fn vec4(&mut self, v: &[[f32; 4]]) -> usize {

@@ -15,8 +15,8 @@ pub mod weights;
 mod testutil;
 
 pub use asset::{
-    Channel, ChannelValues, Clip, Influences, Joint, MorphWeights, ProxyMesh, SkinnedAsset, Splats,
-    Trs,
+    Channel, ChannelValues, Clip, Influences, Joint, Material, MorphWeights, ProxyMesh,
+    SkinnedAsset, Splats, Trs,
 };
 pub use check::{check, CheckError};
 pub use glb::write_glb;

@@ -83,7 +83,7 @@ pub fn bending_cylinder() -> SkinnedAsset {
                 joints,
                 weights,
             },
-            morph_targets: Vec::new(),
+            ..ProxyMesh::default()
         }),
         splats: Some(splats),
         clips: vec![Clip {

@@ -17,7 +17,13 @@ use rayon::prelude::*;
 use std::fmt::Write;
 
 /// Writes `asset` as `.usda` text after running every check; nothing is produced on error.
-pub fn write_usda(asset: &SkinnedAsset, opts: &ExportOptions) -> Result<String, CheckError> {
+/// `texture` is where the mesh material's base-colour PNG will be, relative to the file (the
+/// caller writes it); without one the material has no texture, only its vertex colours.
+pub fn write_usda(
+    asset: &SkinnedAsset,
+    opts: &ExportOptions,
+    texture: Option<&str>,
+) -> Result<String, CheckError> {
     check(asset)?;
     // USD has no quantised weights; float prep keeps the same top-k as the GLB.
     let a = as_written(
@@ -122,7 +128,15 @@ pub fn write_usda(asset: &SkinnedAsset, opts: &ExportOptions) -> Result<String, 
     // Skinned mesh.
     if let Some(m) = a.mesh.as_ref().filter(|m| !m.positions.is_empty()) {
         let k = m.influences.k;
-        let _ = writeln!(s, "    def Mesh \"Mesh\" (\n        prepend apiSchemas = [\"SkelBindingAPI\"]\n    )\n    {{");
+        let schemas = if m.material.is_some() {
+            "\"SkelBindingAPI\", \"MaterialBindingAPI\""
+        } else {
+            "\"SkelBindingAPI\""
+        };
+        let _ = writeln!(
+            s,
+            "    def Mesh \"Mesh\" (\n        prepend apiSchemas = [{schemas}]\n    )\n    {{"
+        );
         let (lo, hi) = bounds(&m.positions);
         let _ = writeln!(
             s,
@@ -156,11 +170,49 @@ pub fn write_usda(asset: &SkinnedAsset, opts: &ExportOptions) -> Result<String, 
             "        float[] primvars:skel:jointWeights = [{}] (\n            elementSize = {k}\n            interpolation = \"vertex\"\n        )",
             floats(&m.influences.weights)
         );
+        if !m.normals.is_empty() {
+            let _ = writeln!(
+                s,
+                "        normal3f[] normals = [{}] (\n            interpolation = \"vertex\"\n        )",
+                vec3s(&m.normals)
+            );
+        }
+        if !m.uvs.is_empty() {
+            // USD's st has its origin at the bottom left, glTF's UVs at the top left.
+            let st: Vec<[f32; 2]> = m.uvs.iter().map(|t| [t[0], 1.0 - t[1]]).collect();
+            let _ = writeln!(
+                s,
+                "        texCoord2f[] primvars:st = [{}] (\n            interpolation = \"vertex\"\n        )",
+                par_tuples(&st)
+            );
+        }
+        if !m.colors.is_empty() {
+            let _ = writeln!(
+                s,
+                "        color3f[] primvars:displayColor = [{}] (\n            interpolation = \"vertex\"\n        )",
+                vec3s(&m.colors)
+            );
+        }
+        if let Some(mat) = &m.material {
+            let name = ident(&mat.name, "Material");
+            let _ = writeln!(
+                s,
+                "        rel material:binding = </{root}/Materials/{name}>"
+            );
+        }
         let _ = writeln!(s, "        rel skel:skeleton = </{root}/Skeleton>");
         let _ = writeln!(
             s,
             "        uniform token subdivisionScheme = \"none\"\n    }}\n"
         );
+        if let Some(mat) = &m.material {
+            material(
+                &mut s,
+                &root,
+                mat,
+                texture.filter(|_| !mat.base_color_png.is_empty()),
+            );
+        }
     }
 
     // Splats under a joint-mirroring Xform tree.
@@ -205,6 +257,57 @@ pub fn write_usda(asset: &SkinnedAsset, opts: &ExportOptions) -> Result<String, 
     }
     s.push_str("}\n");
     Ok(s)
+}
+
+/// A UsdPreviewSurface material under `/{root}/Materials`: diffuse colour from the texture
+/// (read through the mesh's `st`) or from the vertex colours.
+fn material(s: &mut String, root: &str, m: &crate::asset::Material, texture: Option<&str>) {
+    let name = ident(&m.name, "Material");
+    let base = format!("/{root}/Materials/{name}");
+    let _ = writeln!(s, "    def Scope \"Materials\"\n    {{");
+    let _ = writeln!(s, "        def Material \"{name}\"\n        {{");
+    let _ = writeln!(
+        s,
+        "            token outputs:surface.connect = <{base}/Surface.outputs:surface>"
+    );
+    let _ = writeln!(s, "            def Shader \"Surface\"\n            {{\n                uniform token info:id = \"UsdPreviewSurface\"");
+    match texture {
+        Some(_) => {
+            let _ = writeln!(
+                s,
+                "                color3f inputs:diffuseColor.connect = <{base}/BaseColor.outputs:rgb>"
+            );
+        }
+        None => {
+            let _ = writeln!(
+                s,
+                "                color3f inputs:diffuseColor.connect = <{base}/VertexColor.outputs:result>"
+            );
+        }
+    }
+    let _ = writeln!(s, "                float inputs:metallic = {}", m.metallic);
+    let _ = writeln!(
+        s,
+        "                float inputs:roughness = {}",
+        m.roughness
+    );
+    let _ = writeln!(s, "                token outputs:surface\n            }}");
+    match texture {
+        Some(file) => {
+            let _ = writeln!(s, "            def Shader \"BaseColor\"\n            {{\n                uniform token info:id = \"UsdUVTexture\"");
+            let _ = writeln!(s, "                asset inputs:file = @{file}@");
+            let _ = writeln!(
+                s,
+                "                float2 inputs:st.connect = <{base}/St.outputs:result>"
+            );
+            let _ = writeln!(s, "                token inputs:sourceColorSpace = \"sRGB\"\n                token inputs:wrapS = \"clamp\"\n                token inputs:wrapT = \"clamp\"\n                float3 outputs:rgb\n            }}");
+            let _ = writeln!(s, "            def Shader \"St\"\n            {{\n                uniform token info:id = \"UsdPrimvarReader_float2\"\n                string inputs:varname = \"st\"\n                float2 outputs:result\n            }}");
+        }
+        None => {
+            let _ = writeln!(s, "            def Shader \"VertexColor\"\n            {{\n                uniform token info:id = \"UsdPrimvarReader_float3\"\n                string inputs:varname = \"displayColor\"\n                float3 outputs:result\n            }}");
+        }
+    }
+    let _ = writeln!(s, "        }}\n    }}\n");
 }
 
 struct SplatCtx<'a> {
@@ -513,7 +616,7 @@ mod tests {
 
     #[test]
     fn stage_has_metadata_skeleton_and_binding() {
-        let u = write_usda(&bending_cylinder(), &ExportOptions::default()).unwrap();
+        let u = write_usda(&bending_cylinder(), &ExportOptions::default(), None).unwrap();
         for needle in [
             "defaultPrim = \"cylinder\"",
             "upAxis = \"Y\"",
@@ -537,7 +640,7 @@ mod tests {
     fn bind_transforms_invert_the_ibms_and_quats_are_wxyz() {
         let mut a = bending_cylinder();
         a.joints[1].rest.translation = [0.0, 1.0, 0.0];
-        let u = write_usda(&a, &ExportOptions::default()).unwrap();
+        let u = write_usda(&a, &ExportOptions::default(), None).unwrap();
         // Joint 1's bind has its translation in the last row: (0, 1, 0, 1).
         assert!(u.contains("((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 1, 0, 1))"));
         // First rotation sample of the tip is identity, written (w, x, y, z) = (1, 0, 0, 0).
@@ -554,7 +657,7 @@ mod tests {
             scale: 0.01,
             ..Default::default()
         };
-        let u = write_usda(&bending_cylinder(), &o).unwrap();
+        let u = write_usda(&bending_cylinder(), &o, None).unwrap();
         assert!(u.contains("upAxis = \"Z\"") && u.contains("metersPerUnit = 0.01"));
     }
 
@@ -568,6 +671,6 @@ mod tests {
     fn a_failed_check_writes_nothing() {
         let mut a = bending_cylinder();
         a.mesh.as_mut().unwrap().influences.weights[0] = -1.0;
-        assert!(write_usda(&a, &ExportOptions::default()).is_err());
+        assert!(write_usda(&a, &ExportOptions::default(), None).is_err());
     }
 }

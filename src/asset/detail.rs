@@ -342,6 +342,7 @@ mod tests {
             faces: (0..n as u32 - 2).map(|i| [i, i + 1, i + 2]).collect(),
             gaussians: None,
             rest_frame: 0,
+            surface: None,
         }
     }
 

@@ -81,6 +81,8 @@ pub struct Summary {
     pub glb: Option<Written>,
     /// The USD written.
     pub usd: Option<Written>,
+    /// The base-colour texture written beside the USD (the GLB embeds its own copy).
+    pub texture: Option<Written>,
     /// Skin joints.
     pub joints: usize,
     /// Mesh vertices.
@@ -141,8 +143,31 @@ pub fn export(
         Some(_) => Some(riggs_exporters::write_glb(&p.asset, opts)?),
         None => None,
     };
+    let texture = p
+        .asset
+        .mesh
+        .as_ref()
+        .and_then(|m| m.material.as_ref())
+        .filter(|m| !m.base_color_png.is_empty());
+    // The USD refers to its texture by a name beside it: asset.usda -> asset_texture.png.
+    let texture_path = match (&targets.usd, texture) {
+        (Some(u), Some(_)) => {
+            let mut name = u.file_stem().unwrap_or_default().to_os_string();
+            name.push("_texture.png");
+            Some(u.with_file_name(name))
+        }
+        _ => None,
+    };
+    let texture_ref = texture_path
+        .as_ref()
+        .and_then(|t| t.file_name())
+        .map(|n| format!("./{}", n.to_string_lossy()));
     let usd = match &targets.usd {
-        Some(_) => Some(riggs_exporters::write_usda(&p.asset, opts)?),
+        Some(_) => Some(riggs_exporters::write_usda(
+            &p.asset,
+            opts,
+            texture_ref.as_deref(),
+        )?),
         None => None,
     };
     let written = |path: &Option<PathBuf>, bytes: Option<&[u8]>| -> Result<_, IoError> {
@@ -158,6 +183,7 @@ pub fn export(
         }
     };
     let glb_written = written(&targets.glb, glb.as_deref())?;
+    let texture_written = written(&texture_path, texture.map(|m| m.base_color_png.as_slice()))?;
     let usd_written = written(&targets.usd, usd.as_ref().map(|u| u.as_bytes()))?;
     if let (Some(png), Some(path)) = (&targets.preview, &targets.glb) {
         preview_file(path, &p.asset, opts, png, targets.preview_width).map_err(|source| {
@@ -167,7 +193,8 @@ pub fn export(
             }
         })?;
     }
-    let summary = summarise(input, name, &p, settings, glb_written, usd_written, targets);
+    let mut summary = summarise(input, name, &p, settings, glb_written, usd_written, targets);
+    summary.texture = texture_written;
     Ok((p, summary))
 }
 
@@ -191,6 +218,7 @@ fn summarise(
         input: name.display().to_string(),
         glb,
         usd,
+        texture: None,
         joints: p.asset.joints.len(),
         vertices: p.asset.mesh.as_ref().map_or(0, |m| m.positions.len()),
         triangles: p.asset.mesh.as_ref().map_or(0, |m| m.indices.len() / 3),

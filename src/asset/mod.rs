@@ -9,11 +9,14 @@
 //! root node (or on a common root added when the rig has several roots). Leaf bones get
 //! an end joint at their tip (zero weight) so DCC tools can draw them.
 
+pub mod atlas;
+pub mod carve;
 pub mod detail;
 pub mod export;
 pub mod preview;
 pub mod proxy;
 pub mod report;
+pub mod texture;
 
 use crate::rig::Rig;
 pub use proxy::{Proxy, ProxyError, ProxyOptions};
@@ -201,8 +204,11 @@ pub fn from_rig_with(
         positions: rig.rest_points.clone(),
         indices: rig.faces.iter().flatten().copied().collect(),
         influences: influences.clone(),
-        morph_targets: Vec::new(),
+        ..ProxyMesh::default()
     });
+    if let (None, Some(sf)) = (&mesh, &rig.surface) {
+        mesh = Some(surface_mesh(sf, off, name));
+    }
     let splats = match &rig.gaussians {
         Some(g) => {
             g.validate()
@@ -258,7 +264,7 @@ pub fn from_rig_with(
                     .collect(),
                 weights: p.weights.weights,
             },
-            morph_targets: Vec::new(),
+            ..ProxyMesh::default()
         });
     }
     if mesh.is_none() && splats.is_none() {
@@ -276,6 +282,37 @@ pub fn from_rig_with(
             morph_weights: None,
         }],
     })
+}
+
+/// A rig's textured surface as the asset's mesh: weights onto skin joints (offset by `off`),
+/// the vertex colours, the texture as a PBR material with roughness 1.
+fn surface_mesh(sf: &crate::rig::Surface, off: usize, name: &str) -> ProxyMesh {
+    ProxyMesh {
+        positions: sf.positions.clone(),
+        indices: sf.faces.iter().flatten().copied().collect(),
+        influences: Influences {
+            k: sf.weights.k,
+            joints: sf
+                .weights
+                .joints
+                .iter()
+                .map(|&j| (j as usize + off) as u16)
+                .collect(),
+            weights: sf.weights.weights.clone(),
+        },
+        morph_targets: Vec::new(),
+        normals: texture::vertex_normals(&sf.positions, &sf.faces),
+        uvs: sf.uvs.clone(),
+        colors: sf.colors.clone(),
+        material: Some(riggs_exporters::Material {
+            name: format!("{name}_material"),
+            base_color_png: sf.texture_png.clone(),
+            base_color_over_vertex_png: sf.texture_over_colors_png.clone(),
+            texture_size: 0,
+            roughness: 1.0,
+            metallic: 0.0,
+        }),
+    }
 }
 
 /// Hands out names, suffixing repeats so joint names stay unique.
@@ -358,6 +395,7 @@ mod tests {
             faces,
             gaussians: None,
             rest_frame: 0,
+            surface: None,
         }
     }
 

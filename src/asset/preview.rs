@@ -284,7 +284,7 @@ mod tests {
                 positions,
                 indices,
                 influences,
-                morph_targets: Vec::new(),
+                ..ProxyMesh::default()
             }),
             splats: None,
             clips: vec![Clip {

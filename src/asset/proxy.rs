@@ -157,18 +157,18 @@ impl Kernel {
 const MAX_REACH: usize = 12;
 
 /// A scalar field on `n` samples from `origin` with spacing `h`.
-struct Grid {
-    origin: Vec3,
-    h: f32,
-    n: [usize; 3],
-    v: Vec<f32>,
+pub(super) struct Grid {
+    pub(super) origin: Vec3,
+    pub(super) h: f32,
+    pub(super) n: [usize; 3],
+    pub(super) v: Vec<f32>,
 }
 
 impl Grid {
-    fn idx(&self, i: usize, j: usize, k: usize) -> usize {
+    pub(super) fn idx(&self, i: usize, j: usize, k: usize) -> usize {
         (k * self.n[1] + j) * self.n[0] + i
     }
-    fn point(&self, i: usize, j: usize, k: usize) -> Vec3 {
+    pub(super) fn point(&self, i: usize, j: usize, k: usize) -> Vec3 {
         self.origin + self.h * Vec3::new(i as f32, j as f32, k as f32)
     }
     /// Trilinear value at `p` (0 outside).
@@ -272,7 +272,7 @@ fn extract(
 /// Marks samples inside the outer surface: not reachable from the border through samples
 /// below `iso`. Enclosed empty samples and checkerboard faces are raised to just above
 /// `iso`, so `inside[s] == (g.v[s] >= iso)` afterwards and the surface is edge-manifold.
-fn solidify(g: &mut Grid, iso: f32) -> Vec<bool> {
+pub(super) fn solidify(g: &mut Grid, iso: f32) -> Vec<bool> {
     let [nx, ny, nz] = g.n;
     let raised = iso * (1.0 + 1e-4);
     loop {
@@ -355,7 +355,11 @@ fn solidify(g: &mut Grid, iso: f32) -> Vec<bool> {
 
 /// Surface nets: one vertex per cell the surface crosses (the mean of its edge crossings),
 /// one quad (two triangles) per sample edge the surface crosses, facing outwards.
-fn surface_nets(g: &Grid, inside: &[bool], iso: f32) -> (Vec<[f32; 3]>, Vec<[u32; 3]>, f32) {
+pub(super) fn surface_nets(
+    g: &Grid,
+    inside: &[bool],
+    iso: f32,
+) -> (Vec<[f32; 3]>, Vec<[u32; 3]>, f32) {
     let [nx, ny, nz] = g.n;
     let cells = [nx - 1, ny - 1, nz - 1];
     let cell = |i: usize, j: usize, k: usize| (k * cells[1] + j) * cells[0] + i;
@@ -456,7 +460,12 @@ fn surface_nets(g: &Grid, inside: &[bool], iso: f32) -> (Vec<[f32; 3]>, Vec<[u32
 
 /// Weights of each vertex: the inverse-distance blend of its `k` nearest Gaussians' rows,
 /// cut to the Gaussians' slot count and renormalised.
-fn transfer(vertices: &[[f32; 3]], g: &Gaussians, w: &SparseWeights, k: usize) -> SparseWeights {
+pub(super) fn transfer(
+    vertices: &[[f32; 3]],
+    g: &Gaussians,
+    w: &SparseWeights,
+    k: usize,
+) -> SparseWeights {
     let index = PointGrid::new(&g.positions);
     let slots = w.k;
     let rows: Vec<Vec<(u32, f32)>> = vertices
@@ -500,7 +509,7 @@ fn transfer(vertices: &[[f32; 3]], g: &Gaussians, w: &SparseWeights, k: usize) -
 }
 
 /// A uniform grid over points for k-nearest queries (about two points per cell).
-struct PointGrid<'a> {
+pub(super) struct PointGrid<'a> {
     points: &'a [[f32; 3]],
     lo: Vec3,
     cell: f32,
@@ -511,7 +520,7 @@ struct PointGrid<'a> {
 }
 
 impl<'a> PointGrid<'a> {
-    fn new(points: &'a [[f32; 3]]) -> Self {
+    pub(super) fn new(points: &'a [[f32; 3]]) -> Self {
         let (lo, hi) = crate::scene::bbox(points);
         let (lo, hi) = (Vec3::from(lo), Vec3::from(hi));
         let ext = (hi - lo).max(Vec3::splat(1e-6));
@@ -555,7 +564,7 @@ impl<'a> PointGrid<'a> {
         (c[2] * self.n[1] + c[1]) * self.n[0] + c[0]
     }
     /// The `k` nearest points as (index, squared distance), nearest first.
-    fn nearest(&self, q: Vec3, k: usize) -> Vec<(usize, f32)> {
+    pub(super) fn nearest(&self, q: Vec3, k: usize) -> Vec<(usize, f32)> {
         let c = self.coord(q);
         let mut best: Vec<(usize, f32)> = Vec::with_capacity(k + 1);
         let rings = *self.n.iter().max().unwrap_or(&1);

@@ -244,7 +244,7 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
     let glb = riggs_exporters::write_glb(&reduced, &opts)?;
     let t_glb = t2.elapsed();
     let t3 = Instant::now();
-    let usd = riggs_exporters::write_usda(&reduced, &opts)?;
+    let usd = riggs_exporters::write_usda(&reduced, &opts, None)?;
     let t_usd = t3.elapsed();
     let total = t_check + t_reduce + t_glb + t_usd;
     println!(

@@ -112,6 +112,8 @@ pub struct RunConfig {
     /// Stage 2: the rigged Gaussians fine-tuned by rendering. Its background, mask weight
     /// and seed are the reconstruction's (one seed repeats or varies the whole run).
     pub finetune: FinetuneConfig,
+    /// The textured surface (proxy mesh) of the rig.
+    pub surface: super::SurfaceConfig,
     /// How the asset is written.
     pub export: ExportSettings,
     /// The proxy mesh of the Gaussian-only rig.
@@ -133,6 +135,7 @@ impl RunConfig {
                 Preset::Quick => FinetuneConfig::quick(),
                 Preset::Default => FinetuneConfig::default(),
             },
+            surface: super::SurfaceConfig::default(),
             export: ExportSettings::default(),
             proxy: ProxyOptions::default(),
             preview_width: crate::asset::preview::DEFAULT_WIDTH,

@@ -25,11 +25,13 @@ mod config;
 mod dataset;
 mod reconstruct;
 mod rigging;
+mod surface;
 
 pub use config::{Preset, ReconConfig, RunConfig};
 pub use dataset::{clip_duration, load, Duration, Loaded};
 pub use reconstruct::{finite, reconstruct, write_json, ReconReport, Reconstruction};
 pub use rigging::{evaluate_skinned, finetune_rig, rig, score, Finetuned};
+pub use surface::{surface, SurfaceConfig, SurfaceReport};
 
 use crate::asset::export::{export, ExportError, Summary, Targets};
 use crate::io::IoError;
@@ -98,6 +100,9 @@ pub enum PipelineError {
         /// Why.
         source: crate::rig::RigError,
     },
+    /// No surface could be made from the rig.
+    #[error("proxy mesh: {0}")]
+    Surface(#[from] crate::asset::proxy::ProxyError),
     /// Rendering for an evaluation failed.
     #[error(transparent)]
     Render(#[from] crate::render::RenderError),
@@ -145,6 +150,10 @@ pub struct RunReport {
     pub duration_source: &'static str,
     /// The dataset's up axis and the rotation applied.
     pub up: serde_json::Value,
+    /// Width and height of the test views the PSNRs are taken on.
+    pub test_size: [u32; 2],
+    /// Background the views are composited on.
+    pub background: [f32; 3],
     /// Rig-driven test PSNR before fine-tuning.
     pub psnr_skinned_before_finetune: Option<f64>,
     /// Rig-driven test SSIM before fine-tuning.
@@ -155,13 +164,16 @@ pub struct RunReport {
     pub rig: Metrics,
     /// Why a ground-truth metric is missing, when one is.
     pub note: Option<String>,
+    /// The textured surface the asset carries.
+    pub surface: SurfaceReport,
     /// What the export wrote and the error of the asset as written.
     pub export: Summary,
 }
 
 /// Runs the whole product on the dataset folder `dataset`, writing into `out`:
 /// `recon/` (checkpoint, renders, `recon.json`, `training.png`), `rig/` (the rig and its
-/// pictures), `asset.glb`, `asset.usda`, `asset.png`, `skinned_*.png` and `metrics.json`.
+/// pictures), `asset.glb`, `asset.usda` with `asset_texture.png`, `asset.png`, `skinned_*.png`
+/// and `metrics.json`.
 pub fn run(
     dataset: &Path,
     out: &Path,
@@ -182,6 +194,8 @@ pub fn run(
     if let Some(n) = &note {
         progress(Event::Note(n.clone()));
     }
+    let (sf, surface_report) = surface(&rig, &data, &cfg.surface, progress)?;
+    rig.surface = Some(sf);
     let rig_dir = out.join("rig");
     rig.save(&rig_dir)?;
     crate::rig::plot::write_pictures(&rig, &rig_dir)?;
@@ -216,11 +230,17 @@ pub fn run(
         duration_seconds: data.duration.seconds,
         duration_source: data.duration.source,
         up: data.world.to_json(),
+        test_size: data
+            .test
+            .first()
+            .map_or([0, 0], |v| [v.camera.width, v.camera.height]),
+        background: bg,
         psnr_skinned_before_finetune: finite(ft.before.0),
         ssim_skinned_before_finetune: finite(ft.before.1),
         finetune: ft.stats,
         rig: metrics,
         note,
+        surface: surface_report,
         export: summary,
     };
     write_json(&out.join("metrics.json"), &report)?;

@@ -727,6 +727,7 @@ mod tests {
             faces: Vec::new(),
             gaussians: Some(Gaussians::from(&m.gaussians)),
             rest_frame: 0,
+            surface: None,
         }
     }
 

@@ -23,7 +23,7 @@ pub mod skeleton;
 pub mod split;
 mod stages;
 
-pub use model::{Rig, RIG_JSON};
+pub use model::{Rig, Surface, RIG_JSON};
 
 use crate::scene::{Gaussians, GroundTruth, Sequence};
 use fit::{Bones, FitOptions, Pose};

@@ -22,6 +22,44 @@ pub struct Rig {
     pub gaussians: Option<Gaussians>,
     /// The input frame used as the rest pose.
     pub rest_frame: usize,
+    /// A textured surface bound to the bones (the proxy mesh made for Gaussian rigs).
+    pub surface: Option<Surface>,
+}
+
+/// A textured triangle surface at rest, skinned to the rig's bones: what the asset shows in
+/// tools that do not draw splats.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Surface {
+    /// Vertex positions at rest.
+    pub positions: Vec<[f32; 3]>,
+    /// Triangles, outward facing.
+    pub faces: Vec<[u32; 3]>,
+    /// Weights of each vertex over the bones (indexed by child joint, as the rig's).
+    pub weights: SparseWeights,
+    /// Texture coordinates per vertex (v down).
+    pub uvs: Vec<[f32; 2]>,
+    /// Colour per vertex, linear in [0, 1]: an upper envelope of the colour around it.
+    pub colors: Vec<[f32; 3]>,
+    /// The base-colour texture as PNG bytes (sRGB).
+    pub texture_png: Vec<u8>,
+    /// The texture divided by the interpolated vertex colours (glTF multiplies the two).
+    pub texture_over_colors_png: Vec<u8>,
+}
+
+/// Where a surface lives in a rig folder.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SurfaceHeader {
+    vertices: usize,
+    faces: usize,
+    k: usize,
+    positions: String,
+    triangles: String,
+    weight_joints: String,
+    weights: String,
+    uvs: String,
+    colors: String,
+    texture: String,
+    texture_over_colors: String,
 }
 
 /// Name of the rig's JSON header inside a rig folder.
@@ -46,6 +84,8 @@ struct Header {
     rest_joints: Vec<[f32; 3]>,
     gaussians: Option<String>,
     files: Files,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    surface: Option<SurfaceHeader>,
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -190,6 +230,10 @@ impl Rig {
             }
             None => None,
         };
+        let surface = match &self.surface {
+            Some(sf) => Some(save_surface(dir, sf)?),
+            None => None,
+        };
         let h = Header {
             format: "riggs-rig".into(),
             version: 1,
@@ -210,6 +254,7 @@ impl Rig {
             rest_joints: self.skeleton.rest.clone(),
             gaussians,
             files,
+            surface,
         };
         let json = serde_json::to_vec_pretty(&h)
             .map_err(|e| IoError::format(dir.join(RIG_JSON), "json", e.to_string()))?;
@@ -287,6 +332,10 @@ impl Rig {
             Some(name) => Some(crate::io::gaussian_ply::read(&inside(dir, name)?)?),
             None => None,
         };
+        let surface = match &h.surface {
+            Some(sh) => Some(load_surface(dir, sh)?),
+            None => None,
+        };
         let rig = Rig {
             skeleton: Skeleton {
                 names: h.joint_names,
@@ -312,6 +361,7 @@ impl Rig {
             faces,
             gaussians,
             rest_frame: h.rest_frame,
+            surface,
         };
         rig.validate()
             .map_err(|e| IoError::format(&jp, "contents", e))?;
@@ -369,6 +419,130 @@ impl Rig {
                 return Err(format!("{} Gaussians for {n} elements", g.len()));
             }
         }
+        if let Some(sf) = &self.surface {
+            sf.validate(j).map_err(|e| format!("surface: {e}"))?;
+        }
         Ok(())
     }
+}
+
+impl Surface {
+    /// Checks sizes, indices, weights and values.
+    pub fn validate(&self, joints: usize) -> Result<(), String> {
+        let n = self.positions.len();
+        if self.weights.len() != n || self.uvs.len() != n || self.colors.len() != n {
+            return Err(format!(
+                "{n} vertices, {} weight rows, {} uvs, {} colours",
+                self.weights.len(),
+                self.uvs.len(),
+                self.colors.len()
+            ));
+        }
+        self.weights.validate(joints).map_err(|e| e.to_string())?;
+        if let Some(f) = self
+            .faces
+            .iter()
+            .position(|f| f.iter().any(|&x| x as usize >= n))
+        {
+            return Err(format!("triangle {f} refers to a vertex past {n}"));
+        }
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+        if !finite(self.positions.as_flattened()) || !finite(self.uvs.as_flattened()) {
+            return Err("a position or uv is NaN or infinite".into());
+        }
+        if !self
+            .colors
+            .as_flattened()
+            .iter()
+            .all(|c| (0.0..=1.0).contains(c))
+        {
+            return Err("a colour is outside [0, 1]".into());
+        }
+        for t in [&self.texture_png, &self.texture_over_colors_png] {
+            if !t.starts_with(b"\x89PNG\r\n\x1a\n") {
+                return Err("a texture is not a PNG".into());
+            }
+        }
+        Ok(())
+    }
+}
+
+fn save_surface(dir: &Path, sf: &Surface) -> Result<SurfaceHeader, IoError> {
+    let h = SurfaceHeader {
+        vertices: sf.positions.len(),
+        faces: sf.faces.len(),
+        k: sf.weights.k,
+        positions: "surface_positions.f32".into(),
+        triangles: "surface_faces.u32".into(),
+        weight_joints: "surface_weight_joints.u32".into(),
+        weights: "surface_weights.f32".into(),
+        uvs: "surface_uvs.f32".into(),
+        colors: "surface_colors.f32".into(),
+        texture: "surface_texture.png".into(),
+        texture_over_colors: "surface_texture_over_colors.png".into(),
+    };
+    let f = |v: &[f32]| f32_bytes(v.iter().copied());
+    write_atomic(&dir.join(&h.positions), &f(sf.positions.as_flattened()))?;
+    write_atomic(
+        &dir.join(&h.triangles),
+        &u32_bytes(sf.faces.iter().flatten().copied()),
+    )?;
+    write_atomic(
+        &dir.join(&h.weight_joints),
+        &u32_bytes(sf.weights.joints.iter().copied()),
+    )?;
+    write_atomic(&dir.join(&h.weights), &f(&sf.weights.weights))?;
+    write_atomic(&dir.join(&h.uvs), &f(sf.uvs.as_flattened()))?;
+    write_atomic(&dir.join(&h.colors), &f(sf.colors.as_flattened()))?;
+    write_atomic(&dir.join(&h.texture), &sf.texture_png)?;
+    write_atomic(
+        &dir.join(&h.texture_over_colors),
+        &sf.texture_over_colors_png,
+    )?;
+    Ok(h)
+}
+
+fn load_surface(dir: &Path, h: &SurfaceHeader) -> Result<Surface, IoError> {
+    let jp = dir.join(RIG_JSON);
+    for (what, n) in [
+        ("surface.vertices", h.vertices),
+        ("surface.faces", h.faces),
+        ("surface.k", h.k),
+    ] {
+        if n > MAX_COUNT {
+            return Err(IoError::format(&jp, what, format!("{n} is absurdly large")));
+        }
+    }
+    if h.k == 0 || h.k > 64 {
+        return Err(IoError::format(
+            &jp,
+            "surface.k",
+            format!("{} is not in 1..=64", h.k),
+        ));
+    }
+    let n = h.vertices;
+    let png = |name: &str| -> Result<Vec<u8>, IoError> {
+        let p = inside(dir, name)?;
+        let meta = std::fs::metadata(&p).map_err(|e| IoError::os(&p, e))?;
+        if meta.len() > 1 << 30 {
+            return Err(IoError::format(&p, "size", "over 1 GiB"));
+        }
+        std::fs::read(&p).map_err(|e| IoError::os(&p, e))
+    };
+    Ok(Surface {
+        positions: triples(&read_f32(dir, &h.positions, n * 3)?),
+        faces: triples(&read_u32(dir, &h.triangles, h.faces * 3)?),
+        weights: SparseWeights {
+            k: h.k,
+            joints: read_u32(dir, &h.weight_joints, n * h.k)?,
+            weights: read_f32(dir, &h.weights, n * h.k)?,
+        },
+        uvs: read_f32(dir, &h.uvs, n * 2)?
+            .chunks_exact(2)
+            .map(|c| [c[0], c[1]])
+            .collect(),
+        colors: triples(&read_f32(dir, &h.colors, n * 3)?),
+        texture_png: png(&h.texture)?,
+        texture_over_colors_png: png(&h.texture_over_colors)?,
+    })
 }

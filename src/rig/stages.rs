@@ -532,6 +532,7 @@ impl<'a> Run<'a> {
                 ..g
             }),
             rest_frame,
+            surface: None,
         };
         let metrics = Metrics {
             joints: j,
