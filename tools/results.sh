@@ -6,7 +6,8 @@
 # Sections (each writes DIR/<section>/ with its JSON and a meta.json naming the commit, the
 # CPU and the date, so a section re-run alone keeps the others' stamps):
 #   rig     riggs rig on the shared glTF assets and the synthetic zoo (known motion)
-#   video   riggs run, default preset, on the zoo and the CesiumMan video (about an hour on 2 cores)
+#   video   riggs run, default preset, on the zoo and the CesiumMan video (about an hour on 2
+#           cores), each asset then drawn in Blender from the test cameras (tools/asset_psnr.py)
 #   quick   riggs run --quick on the same
 #   render  riggs bench render (CPU rows; wgpu rows when an adapter is found)
 #   export  riggs bench export
@@ -66,9 +67,12 @@ for preset in video quick; do
   synth_zoo
   for c in $ZOO; do
     timed "$OUT/$preset/$c" "$OUT/$preset/$c.json" -- "$BIN" -q run "$OUT/data/$c" --out "$OUT/$preset/$c" $flag --json
+    .venv/bin/python tools/asset_psnr.py "$OUT/$preset/$c" "$OUT/data/$c" --json > "$OUT/$preset/$c.asset.json"
   done
   timed "$OUT/$preset/cesiumman" "$OUT/$preset/cesiumman.json" -- \
     "$BIN" -q run "$SHARED/data/video/cesiumman" --out "$OUT/$preset/cesiumman" $flag --json
+  .venv/bin/python tools/asset_psnr.py "$OUT/$preset/cesiumman" "$SHARED/data/video/cesiumman" --json \
+    > "$OUT/$preset/cesiumman.asset.json"
 done
 if want render; then
   stamp render "riggs bench render --sizes 200,400,800 --gaussians 10k,50k,100k --json"

@@ -44,10 +44,12 @@ def rig_section(d: Path) -> list[str]:
 def video_section(d: Path, title: str) -> list[str]:
     out = [f"## {title}", "", meta_line(d),
            "Test PSNR/SSIM on the held-out cameras; skinned: the exported rig driving the Gaussians "
-           "(in brackets before RigGS stage 2); joints against the truth's moving joints; CD-J2J in % of the "
+           "(in brackets before RigGS stage 2); asset: the exported GLB's textured mesh drawn by Blender from "
+           "the same cameras (tools/asset_psnr.py), with its silhouette IoU against the masks and its "
+           "connected parts; joints against the truth's moving joints; CD-J2J in % of the "
            "diagonal; s: the whole run; MiB: peak resident memory.", "",
-           "| dataset | node dB | node SSIM | skinned dB (before) | skinned SSIM | joints / GT moving | CD-J2J | s | MiB |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+           "| dataset | node dB | node SSIM | skinned dB (before) | skinned SSIM | asset dB | IoU | parts | joints / GT moving | CD-J2J | s | MiB |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name in [*ZOO, "cesiumman"]:
         p = d / f"{name}.json"
         if not p.is_file() or p.stat().st_size == 0:
@@ -59,8 +61,14 @@ def video_section(d: Path, title: str) -> list[str]:
             kb = t.read_text().split()[0]
             mib = f"{int(kb) / 1024:.0f}"
         gt = m["rig"].get("gt_moving_joints")
+        a = {}
+        ap = d / f"{name}.asset.json"
+        if ap.is_file() and ap.stat().st_size:
+            a = json.loads(ap.read_text().strip().splitlines()[-1])
+        parts = m.get("surface", {}).get("parts")
         out.append(f"| {name} | {num(m['psnr_nodes'])} | {num(m['ssim_nodes'], '{:.3f}')} | {num(m['psnr_skinned'])} "
-                   f"({num(m['psnr_skinned_before_finetune'])}) | {num(m['ssim_skinned'], '{:.3f}')} | {m['joints']} / {num(gt, '{}')} "
+                   f"({num(m['psnr_skinned_before_finetune'])}) | {num(m['ssim_skinned'], '{:.3f}')} | {num(a.get('psnr_asset'))} "
+                   f"| {num(a.get('silhouette_iou'), '{:.3f}')} | {num(parts, '{}')} | {m['joints']} / {num(gt, '{}')} "
                    f"| {num(m.get('cd_j2j_pct'))} | {m['seconds']:.0f} | {mib} |")
     return out + [""]
 
