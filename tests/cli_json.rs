@@ -86,6 +86,9 @@ fn every_json_flag_prints_one_document() {
     assert!(rig["rmse_pct"].is_number(), "{rig}");
     let eval = one_document(&["eval", &s(&rig_dir), "--gt", &s(&data), "--json"]);
     assert!(eval["cd_j2j_pct"].is_number(), "{eval}");
+    let recall = eval["leaf_recall"].as_f64().expect("leaf_recall");
+    assert!((0.0..=1.0).contains(&recall), "{eval}");
+    assert!(eval["leaf_worst_pct"].as_f64().unwrap() >= 0.0, "{eval}");
     let export = one_document(&[
         "export",
         &s(&rig_dir),

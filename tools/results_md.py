@@ -27,8 +27,8 @@ def num(v, fmt="{:.2f}"):
 def rig_section(d: Path) -> list[str]:
     out = ["## Rigging from known motion", "", meta_line(d),
            "RMSE and distances in % of the bounding-box diagonal; GT moving: joints whose transform moves.", "",
-           "| input | joints | GT moving | RMSE | held-out | CD-J2J | CD-J2B | CD-B2B | s |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+           "| input | joints | GT moving | RMSE | held-out | CD-J2J | CD-J2B | CD-B2B | leaves reached | s |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name in ["CesiumMan", "RiggedFigure", *ZOO]:
         p = d / f"{name}.json"
         if not p.is_file():
@@ -37,7 +37,7 @@ def rig_section(d: Path) -> list[str]:
         joints = f"{m['joints']}" + (f" ({m['sliding_joints']} sliding)" if m.get("sliding_joints") else "")
         out.append(f"| {name} | {joints} | {num(m.get('gt_moving_joints'), '{}')} | {num(m['rmse_pct'], '{:.3f}')} "
                    f"| {num(m.get('rmse_heldout_pct'), '{:.3f}')} | {num(m.get('cd_j2j_pct'))} | {num(m.get('cd_j2b_pct'))} "
-                   f"| {num(m.get('cd_b2b_pct'))} | {m['seconds']:.2f} |")
+                   f"| {num(m.get('cd_b2b_pct'))} | {num(m.get('leaf_recall'), '{:.2f}')} | {m['seconds']:.2f} |")
     return out + [""]
 
 
@@ -48,8 +48,8 @@ def video_section(d: Path, title: str) -> list[str]:
            "the same cameras (tools/asset_psnr.py), with its silhouette IoU against the masks and its "
            "connected parts; joints against the truth's moving joints; CD-J2J in % of the "
            "diagonal; s: the whole run; MiB: peak resident memory.", "",
-           "| dataset | node dB | node SSIM | skinned dB (before) | skinned SSIM | asset dB | IoU | parts | joints / GT moving | CD-J2J | s | MiB |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+           "| dataset | node dB | node SSIM | skinned dB (before) | skinned SSIM | asset dB | IoU | parts | joints / GT moving | CD-J2J | leaves reached | farthest leaf | s | MiB |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name in [*ZOO, "cesiumman"]:
         p = d / f"{name}.json"
         if not p.is_file() or p.stat().st_size == 0:
@@ -69,7 +69,8 @@ def video_section(d: Path, title: str) -> list[str]:
         out.append(f"| {name} | {num(m['psnr_nodes'])} | {num(m['ssim_nodes'], '{:.3f}')} | {num(m['psnr_skinned'])} "
                    f"({num(m['psnr_skinned_before_finetune'])}) | {num(m['ssim_skinned'], '{:.3f}')} | {num(a.get('psnr_asset'))} "
                    f"| {num(a.get('silhouette_iou'), '{:.3f}')} | {num(parts, '{}')} | {m['joints']} / {num(gt, '{}')} "
-                   f"| {num(m.get('cd_j2j_pct'))} | {m['seconds']:.0f} | {mib} |")
+                   f"| {num(m.get('cd_j2j_pct'))} | {num(m.get('leaf_recall'), '{:.2f}')} | {num(m.get('leaf_worst_pct'))} "
+                   f"| {m['seconds']:.0f} | {mib} |")
     return out + [""]
 
 

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 /// Arguments of `riggs eval`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Prints joints, rmse_pct, rmse_heldout_pct, cd_j2j_pct, cd_j2b_pct, cd_b2b_pct (null\nwithout ground truth), cd_j2j_heads_pct (CD-J2J over the bone heads: the tips of leaf bones,\nwhich ground truths with joints at heads lack, left out) and seconds. With --gt, RMSE is recomputed against that motion.\n\nExamples:\n  riggs eval out/cesium-rig --gt ../shared/data/gltf/CesiumMan.glb --json\n  riggs eval out/snake-rig --gt out/snake --json"
+    after_help = "Prints joints, rmse_pct, rmse_heldout_pct, cd_j2j_pct, cd_j2b_pct, cd_b2b_pct (null\nwithout ground truth), cd_j2j_heads_pct (CD-J2J over the bone heads: the tips of leaf bones,\nwhich ground truths with joints at heads lack, left out), leaf_recall (the share of the truth's
+leaf joints with a rig joint within 5 % of the diagonal, over the frames), leaf_worst_pct and seconds. With --gt, RMSE is recomputed against that motion.\n\nExamples:\n  riggs eval out/cesium-rig --gt ../shared/data/gltf/CesiumMan.glb --json\n  riggs eval out/snake-rig --gt out/snake --json"
 )]
 pub struct Args {
     /// A rig folder written by `riggs rig`.
@@ -64,7 +65,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     } else {
         let f = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{x:.4} %"));
         println!(
-            "{}: {} joints, RMSE {:.4} % (held-out {}), CD-J2J {} (bone heads {}), CD-J2B {}, CD-B2B {}, {:.2} s",
+            "{}: {} joints, RMSE {:.4} % (held-out {}), CD-J2J {} (bone heads {}), CD-J2B {}, CD-B2B {}, leaves reached {} (farthest {}), {:.2} s",
             a.rig.display(),
             m.joints,
             m.rmse_pct,
@@ -73,6 +74,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             f(m.cd_j2j_heads_pct),
             f(m.cd_j2b_pct),
             f(m.cd_b2b_pct),
+            m.leaf_recall
+                .map_or("n/a".to_string(), |r| format!("{:.0} %", 100.0 * r)),
+            f(m.leaf_worst_pct),
             m.seconds
         );
     }

@@ -136,6 +136,10 @@ pub struct RunReport {
     pub cd_j2j_pct: Option<f64>,
     /// CD-J2J without the leaf bones' tips.
     pub cd_j2j_heads_pct: Option<f64>,
+    /// Share of the truth's leaf joints with a rig joint within 5 % of the diagonal.
+    pub leaf_recall: Option<f64>,
+    /// The truth's leaf farthest from the rig, % of the diagonal.
+    pub leaf_worst_pct: Option<f64>,
     /// Seconds for the whole run.
     pub seconds: f64,
     /// Seconds of training.
@@ -223,6 +227,8 @@ pub fn run(
         joints,
         cd_j2j_pct: metrics.cd_j2j_pct,
         cd_j2j_heads_pct: metrics.cd_j2j_heads_pct,
+        leaf_recall: metrics.leaf_recall,
+        leaf_worst_pct: metrics.leaf_worst_pct,
         seconds: t0.elapsed().as_secs_f64(),
         reconstruction_seconds: rec.trainer.seconds,
         hull: rec.trainer.hull.clone(),

@@ -186,6 +186,19 @@ pub fn score(
                 metrics.cd_b2b_pct = Some(100.0 * b2b / d);
                 metrics.cd_j2j_heads_pct = Some(100.0 * heads / d);
                 metrics.gt_moving_joints = Some(jg.moving_joints("train", 1e-4 * d as f32));
+                let v = |p: &[f32; 3]| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                let truth: Vec<Vec<glam::DVec3>> = times
+                    .iter()
+                    .filter_map(|&t| jg.heads_near("train", t))
+                    .map(|h| h.iter().map(v).collect())
+                    .collect();
+                crate::rig::fill_leaf_reach(
+                    metrics,
+                    &crate::rig::posed_joints(rig),
+                    &truth,
+                    &jg.parents,
+                    d,
+                );
                 note = None;
             }
             None => {

@@ -107,9 +107,65 @@ pub fn mean_distance_to_bones(points: &[DVec3], s: &Shape) -> f64 {
     to_bones(points, &s.bones)
 }
 
+/// Leaf joints reached: the share of (leaf, frame) pairs whose ground-truth leaf joint (a
+/// joint without children) has a rig joint within `radius`, and the largest over the leaves
+/// of a leaf's mean distance to its nearest rig joint. `rig[f]` and `truth[f]` are the joints
+/// of frame f. None without leaves or frames.
+pub fn leaf_reach(
+    rig: &[Vec<DVec3>],
+    truth: &[Vec<DVec3>],
+    truth_parents: &[Option<usize>],
+    radius: f64,
+) -> Option<(f64, f64)> {
+    let leaves: Vec<usize> = (0..truth_parents.len())
+        .filter(|&j| !truth_parents.contains(&Some(j)))
+        .collect();
+    let frames = rig.len().min(truth.len());
+    if leaves.is_empty() || frames == 0 {
+        return None;
+    }
+    let (mut hits, mut worst) = (0usize, 0.0f64);
+    for &l in &leaves {
+        let mut sum = 0.0;
+        for f in 0..frames {
+            let d = rig[f]
+                .iter()
+                .map(|r| r.distance(truth[f][l]))
+                .fold(f64::INFINITY, f64::min);
+            if d <= radius {
+                hits += 1;
+            }
+            sum += d;
+        }
+        worst = worst.max(sum / frames as f64);
+    }
+    Some((hits as f64 / (leaves.len() * frames) as f64, worst))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn leaves_are_reached_when_a_rig_joint_is_near_them() {
+        // A chain 0 -> 1 -> 2 with two leaves below 1; the rig reaches one of them.
+        let parents = [None, Some(0), Some(1), Some(1)];
+        let truth = vec![
+            vec![
+                DVec3::ZERO,
+                DVec3::Y,
+                DVec3::new(1.0, 1.0, 0.0),
+                DVec3::new(-1.0, 1.0, 0.0)
+            ];
+            2
+        ];
+        let rig = vec![vec![DVec3::ZERO, DVec3::new(1.0, 1.05, 0.0)]; 2];
+        let (recall, worst) = leaf_reach(&rig, &truth, &parents, 0.1).unwrap();
+        assert!((recall - 0.5).abs() < 1e-12, "{recall}");
+        // The missed leaf (-1, 1, 0) is sqrt(2) from the origin.
+        assert!((worst - 2f64.sqrt()).abs() < 1e-9, "{worst}");
+        assert!(leaf_reach(&[], &truth, &parents, 0.1).is_none());
+    }
 
     #[test]
     fn identical_skeletons_have_zero_distance_and_offsets_measure() {

@@ -144,6 +144,14 @@ pub struct Metrics {
     pub candidates_to_gt_bones_pct: Option<f64>,
     /// Ground-truth joints that move relative to their parent.
     pub gt_moving_joints: Option<usize>,
+    /// Share of the ground truth's leaf joints (hands, feet, head, tail tips) with a rig
+    /// joint within 5 % of the diagonal, over the frames ([`metrics::leaf_reach`]).
+    #[serde(default)]
+    pub leaf_recall: Option<f64>,
+    /// The ground-truth leaf farthest from the rig: its mean distance to the nearest rig
+    /// joint, % of the diagonal.
+    #[serde(default)]
+    pub leaf_worst_pct: Option<f64>,
     /// Total rigging time.
     pub seconds: f64,
     /// Time per step.
@@ -293,7 +301,47 @@ pub fn compare_ground_truth(
         m.candidates_to_gt_bones_pct = Some(100.0 * metrics::mean_distance_to_bones(&pts, &gs) / d);
     }
     m.gt_moving_joints = Some(gt.moving_joints(1e-4));
+    let frames = gt.sequence.frames().min(rig.animation.frames());
+    let truth: Vec<Vec<DVec3>> = (0..frames)
+        .map(|f| {
+            gt.joint_positions[f * jg..(f + 1) * jg]
+                .iter()
+                .map(|p| v(*p))
+                .collect()
+        })
+        .collect();
+    fill_leaf_reach(m, &posed_joints(rig), &truth, &gt.skeleton.parents, d);
     Ok(())
+}
+
+/// The rig's joints at every animation frame: each joint where its parent bone carries it
+/// (the root where the root's transform does).
+pub fn posed_joints(rig: &Rig) -> Vec<Vec<DVec3>> {
+    let (bones, _, _, poses) = rig_bones(rig);
+    poses
+        .iter()
+        .map(|p| {
+            let g = fit::globals(&bones, p);
+            (0..bones.len())
+                .map(|j| g[bones.parents[j].unwrap_or(j)].apply(bones.joints[j]))
+                .collect()
+        })
+        .collect()
+}
+
+/// Fills `leaf_recall` and `leaf_worst_pct` of `m` from posed rig joints and the truth's, with
+/// the radius 5 % of the diagonal `d`.
+pub fn fill_leaf_reach(
+    m: &mut Metrics,
+    rig: &[Vec<DVec3>],
+    truth: &[Vec<DVec3>],
+    parents: &[Option<usize>],
+    d: f64,
+) {
+    if let Some((recall, worst)) = metrics::leaf_reach(rig, truth, parents, 0.05 * d) {
+        m.leaf_recall = Some(recall);
+        m.leaf_worst_pct = Some(100.0 * worst / d);
+    }
 }
 
 #[cfg(test)]
