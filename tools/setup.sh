@@ -4,6 +4,7 @@
 #     (numpy, pytest, usd-core, trimesh, pyvista + vtk, Blender's bpy 5.0.1).
 #   - tools/node_modules (git-ignored): gltf-validator and three, `npm ci` from package-lock.json.
 #   - Mesa's lavapipe Vulkan driver (Debian mesa-vulkan-drivers) for the renderer's wgpu tests.
+#   - Godot 3.2's headless build (Debian godot3-server): its importer and runtime check the GLBs.
 # Only package registries are used (PyPI, npm, Debian). A stamp file holding a hash of the pin
 # files makes a re-run a fast no-op; change a pin and the next run reinstalls.
 set -euo pipefail
@@ -29,11 +30,11 @@ wanted_stamp() {
 up_to_date() {
   [[ -f "$STAMP" && "$(cat "$STAMP")" == "$(wanted_stamp)" ]] \
     && [[ -x "$VENV/bin/python" && -f tools/node_modules/.package-lock.json ]] \
-    && lavapipe_present
+    && lavapipe_present && command -v godot3-server >/dev/null
 }
 
 if up_to_date; then
-  say "up to date (.venv, tools/node_modules, lavapipe)"
+  say "up to date (.venv, tools/node_modules, lavapipe, godot3-server)"
   exit 0
 fi
 
@@ -67,6 +68,13 @@ if ! lavapipe_present; then
   say "installing Mesa lavapipe (mesa-vulkan-drivers)"
   apt_install mesa-vulkan-drivers
   lavapipe_present || die "mesa-vulkan-drivers installed but no /usr/share/vulkan/icd.d/lvp_icd*.json"
+fi
+
+# Godot's headless build imports and plays the exported GLBs in tests/python/test_engines.py.
+if ! command -v godot3-server >/dev/null; then
+  say "installing Godot 3.2 headless (godot3-server)"
+  apt_install godot3-server
+  command -v godot3-server >/dev/null || die "godot3-server installed but not on PATH"
 fi
 
 # Style checks need rustfmt and clippy beside the toolchain.

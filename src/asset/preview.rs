@@ -1,5 +1,6 @@
-//! A picture of a skinned asset: its mesh, skinned at two times, drawn side by side by the
-//! synthetic zoo's CPU rasterizer with the skeleton over it. Given the asset re-read from
+//! A picture of a skinned asset: its mesh in its own colours (vertex colours times the
+//! base-colour texture), skinned at two times, drawn side by side by the synthetic zoo's CPU
+//! rasterizer with the skeleton over it. Given the asset re-read from
 //! a written file, it shows what a user of that file gets.
 
 use crate::io::dnerf::RgbaImage;
@@ -69,7 +70,7 @@ pub fn preview_file(
     Ok(())
 }
 
-/// Mesh colour (straight RGB).
+/// Mesh colour (straight RGB) of a mesh without colours or texture.
 const SKIN: [f32; 3] = [0.62, 0.7, 0.82];
 /// Bone colour.
 const BONE: [f32; 4] = [0.85, 0.15, 0.1, 1.0];
@@ -163,7 +164,7 @@ pub fn render_preview(
     // Three-quarter view from the front, a little above, in glTF's Y-up frame.
     let dir = Vec3::new(0.55, 0.35, 1.0).normalize();
     let cam = Camera::look_at(width, height, fov, centre + dist * dir, centre, Vec3::Y);
-    let colors = vec![SKIN; mesh.positions.len()];
+    let colors = looks(mesh).unwrap_or_else(|| vec![SKIN; mesh.positions.len()]);
     let opt = RasterOptions {
         light: dir + Vec3::new(0.0, 0.6, 0.0),
         ..RasterOptions::default()
@@ -202,6 +203,40 @@ pub fn render_preview(
         }
     }
     Ok(out)
+}
+
+/// The mesh's own colour at each vertex (sRGB-encoded), as a glTF viewer computes it there:
+/// COLOR_0 times the base-colour texture at the vertex's UV. None for a mesh with neither.
+/// Triangles are finer than the texels they cover, so per-vertex colours show the texture.
+fn looks(mesh: &riggs_exporters::ProxyMesh) -> Option<Vec<[f32; 3]>> {
+    use super::texture::{to_linear, to_srgb};
+    let n = mesh.positions.len();
+    let tex = mesh.material.as_ref().and_then(|m| {
+        let png = if mesh.colors.is_empty() {
+            &m.base_color_png
+        } else {
+            &m.base_color_over_vertex_png
+        };
+        image::load_from_memory(png).ok().map(|i| i.to_rgb8())
+    });
+    let tex = tex.filter(|_| mesh.uvs.len() == n);
+    if mesh.colors.len() != n && tex.is_none() {
+        return None;
+    }
+    Some(
+        (0..n)
+            .map(|v| {
+                let base = mesh.colors.get(v).copied().unwrap_or([1.0; 3]);
+                let t = tex.as_ref().map_or([1.0; 3], |img| {
+                    let [u, w] = mesh.uvs[v];
+                    let x = (u.clamp(0.0, 1.0) * (img.width() - 1) as f32).round() as u32;
+                    let y = (w.clamp(0.0, 1.0) * (img.height() - 1) as f32).round() as u32;
+                    img.get_pixel(x, y).0.map(|c| to_linear(c as f32 / 255.0))
+                });
+                [0, 1, 2].map(|c| to_srgb((base[c] * t[c]).clamp(0.0, 1.0)))
+            })
+            .collect(),
+    )
 }
 
 /// A 2-pixel-wide line from `a` to `b`, clipped to the panel's columns [lo_x, hi_x).
@@ -340,6 +375,38 @@ mod tests {
             diff > 20,
             "the two poses should look different ({diff} pixels differ)"
         );
+    }
+
+    #[test]
+    fn the_mesh_is_drawn_in_its_colours_times_its_texture() {
+        let mut a = bent_box();
+        let mesh = a.mesh.as_mut().unwrap();
+        mesh.colors = vec![[1.0, 0.0, 0.0]; 8];
+        let red = render_preview(&a, [0.0, 1.0], 64, 48).unwrap();
+        let reddish = |img: &RgbaImage| {
+            img.pixels
+                .iter()
+                .filter(|c| **c != BONE && c[0] > 0.2 && c[1] < 0.05 && c[2] < 0.05)
+                .count()
+        };
+        assert!(reddish(&red) > 50, "red vertex colours should show");
+        // A white-to-black texture over the same colours: half the mesh goes dark.
+        let mesh = a.mesh.as_mut().unwrap();
+        mesh.uvs = (0..8)
+            .map(|v| [if v < 4 { 0.0 } else { 1.0 }, 0.5])
+            .collect();
+        let mut png = Vec::new();
+        let img = image::RgbImage::from_fn(2, 1, |x, _| image::Rgb([255 * (1 - x as u8); 3]));
+        image::DynamicImage::ImageRgb8(img)
+            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
+        mesh.material = Some(riggs_exporters::Material {
+            base_color_over_vertex_png: png,
+            ..Default::default()
+        });
+        let textured = render_preview(&a, [0.0, 1.0], 64, 48).unwrap();
+        assert!(reddish(&textured) < reddish(&red));
+        assert!(reddish(&textured) > 0);
     }
 
     #[test]

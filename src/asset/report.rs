@@ -289,6 +289,10 @@ pub struct SkinnedDump {
     pub mesh: Vec<Vec<f32>>,
     /// `splats[t]` = x, y, z of every splat centre.
     pub splats: Vec<Vec<f32>>,
+    /// Skin joint names, in skin order.
+    pub joint_names: Vec<String>,
+    /// `joints[t]` = x, y, z of every skin joint's world origin.
+    pub joints: Vec<Vec<f32>>,
 }
 
 /// Skins `a`'s mesh and splats at `times` on its first clip (rest pose without clips).
@@ -312,6 +316,16 @@ pub fn dump_skinned(a: &SkinnedAsset, times: &[f32], diagonal: f64) -> SkinnedDu
                         &s.influences,
                     ))
                 })
+            })
+            .collect(),
+        joint_names: a.joints.iter().map(|j| j.name.clone()).collect(),
+        joints: times
+            .iter()
+            .map(|&t| {
+                a.world_at(&clip, t)
+                    .iter()
+                    .flat_map(|m| m.w_axis.truncate().as_vec3().to_array())
+                    .collect()
             })
             .collect(),
     }

@@ -39,7 +39,8 @@ pub struct Baked {
     pub coverage: f32,
 }
 
-fn to_linear(c: f32) -> f32 {
+/// sRGB-encoded to linear.
+pub(crate) fn to_linear(c: f32) -> f32 {
     if c <= 0.04045 {
         c / 12.92
     } else {
@@ -47,7 +48,8 @@ fn to_linear(c: f32) -> f32 {
     }
 }
 
-fn to_srgb(c: f32) -> f32 {
+/// Linear to sRGB-encoded.
+pub(crate) fn to_srgb(c: f32) -> f32 {
     if c <= 0.003_130_8 {
         12.92 * c
     } else {

@@ -153,3 +153,37 @@ def three_skin(asset, times, out_json, clip=None) -> dict:
         for key in ("positions", "joint_positions"):
             mesh[key] = np.asarray(mesh[key], dtype=np.float64).reshape(len(data["times"]), -1, 3)
     return data
+
+
+@pytest.fixture(scope="session")
+def cesium_quick_run(shared, tmp_path_factory):
+    """`riggs run --quick` on the CesiumMan video (with a short fine-tune): (run folder, metrics)."""
+    out = tmp_path_factory.mktemp("cesium-quick")
+    proc = run_riggs("run", shared / "data" / "video" / "cesiumman", "--out", out, "--quick",
+                     "--finetune", "100", "--json", "-q", timeout=1800)
+    return out, json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="session")
+def jumping_jack_run(tmp_path_factory):
+    """A small jumping-jack video and a short quick run on it: (dataset, run folder, metrics)."""
+    root = tmp_path_factory.mktemp("jumping-jack")
+    data = root / "data"
+    run_riggs("synth", "--creature", "jumpingjack", "--frames", "16", "--size", "64", "--samples", "1",
+              "--out", data, "-q")
+    out = root / "run"
+    proc = run_riggs("run", data, "--out", out, "--quick", "--iterations", "1200", "--finetune", "100",
+                     "--json", "-q", timeout=900)
+    return data, out, json.loads(proc.stdout)
+
+
+def riggs_dump(src, glb, times, *extra) -> dict:
+    """`riggs export SRC --glb GLB --dump-skinned TIMES`: riggs' own skinning of the file as
+    written, with "mesh" (T, V, 3) and "joints" (T, J, 3) arrays."""
+    dump = Path(glb).with_suffix(".dump.json")
+    run_riggs("export", src, "--glb", glb, "--dump-skinned", ",".join(repr(float(t)) for t in times),
+              "--dump-out", dump, "--json", *extra)
+    d = json.loads(dump.read_text())
+    d["mesh"] = np.asarray(d["mesh"], dtype=np.float64).reshape(len(times), -1, 3)
+    d["joints"] = np.asarray(d["joints"], dtype=np.float64).reshape(len(times), -1, 3)
+    return d

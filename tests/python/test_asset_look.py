@@ -2,7 +2,7 @@
 texture, UVs, vertex colours and a PBR material in the GLB (checked by the Khronos
 validator and read back from the file) and in the USD (a UsdPreviewSurface with a UsdUVTexture
 whose file exists, clean under UsdValidation); Blender draws the texture from the test
-cameras (tools/asset_psnr.py) close to the capture; Babylon.js skins the mesh as riggs does."""
+cameras (tools/asset_psnr.py) close to the capture."""
 
 from __future__ import annotations
 
@@ -17,17 +17,9 @@ from conftest import TOOLS_DIR, run_riggs
 from test_export_gltf import gltf_json, usd_errors, validate_gltf
 
 
-@pytest.fixture(scope="module")
-def jumping_jack(tmp_path_factory):
-    """A small jumping-jack video and a short quick run on it."""
-    root = tmp_path_factory.mktemp("look")
-    data = root / "data"
-    run_riggs("synth", "--creature", "jumpingjack", "--frames", "16", "--size", "64", "--samples", "1",
-              "--out", data, "-q")
-    out = root / "run"
-    proc = run_riggs("run", data, "--out", out, "--quick", "--iterations", "1200", "--finetune", "100",
-                     "--json", "-q", timeout=900)
-    return data, out, json.loads(proc.stdout)
+@pytest.fixture
+def jumping_jack(jumping_jack_run):
+    return jumping_jack_run
 
 
 def babylon(glb, times, out_json) -> dict:
@@ -98,18 +90,3 @@ def test_blender_draws_the_texture_close_to_the_capture(jumping_jack):
     assert (out / "asset_test_0.png").is_file()
     written = json.loads((out / "metrics.json").read_text())
     assert written["psnr_asset"] == pytest.approx(r["psnr_asset"])
-
-
-def test_babylon_skins_the_mesh_as_riggs_does(jumping_jack, tmp_path):
-    _, out, _ = jumping_jack
-    times = [0.0, 0.37, 0.81]
-    dump = tmp_path / "dump.json"
-    run_riggs("export", out / "rig", "--glb", tmp_path / "a.glb", "--dump-skinned",
-              ",".join(map(str, times)), "--dump-out", dump, "--json")
-    ours = json.loads(dump.read_text())
-    mesh = np.asarray(ours["mesh"], dtype=np.float64).reshape(len(times), -1, 3)
-    b = babylon(tmp_path / "a.glb", times, tmp_path / "b.json")
-    theirs = b["meshes"][0]["positions"]
-    assert theirs.shape == mesh.shape
-    err = np.linalg.norm(theirs - mesh, axis=-1).max()
-    assert err <= 1e-4 * ours["diagonal"], f"Babylon vs riggs: {err / ours['diagonal']:.2e} of the diagonal"

@@ -28,14 +28,9 @@ def clip_times(glb) -> list[float]:
     return list(np.linspace(lo, hi, count))
 
 
-@pytest.fixture(scope="module")
-def cesium_run(shared, tmp_path_factory):
-    """The quick preset on the CesiumMan video, with a short fine-tune."""
-    out = tmp_path_factory.mktemp("cesium-up")
-    proc = run_riggs("run", shared / "data" / "video" / "cesiumman", "--out", out, "--quick",
-                     "--finetune", "100", "--json", "-q", timeout=1200)
-    metrics = json.loads(proc.stdout.strip().splitlines()[-1])
-    return out, metrics
+@pytest.fixture
+def cesium_run(cesium_quick_run):
+    return cesium_quick_run
 
 
 def test_cesium_video_is_read_z_up(cesium_run):

@@ -12,6 +12,16 @@ use riggs_exporters::{
 };
 use std::path::Path;
 
+/// A non-finite appearance value read as 0: it only colours or shades, so it is not worth
+/// refusing the file over.
+fn finite_or_zero(x: f32) -> f32 {
+    if x.is_finite() {
+        x
+    } else {
+        0.0
+    }
+}
+
 /// Sub-steps per key interval when resampling CUBICSPLINE channels.
 const CUBIC_SUBSTEPS: usize = 8;
 
@@ -313,6 +323,8 @@ impl<'a> Reader<'a> {
         let mut renormalised = 0usize;
         let mut influences: Vec<Vec<(u16, f32)>> = Vec::new();
         let mut default_targets: Option<usize> = None;
+        let (mut keep_normals, mut keep_colors, mut keep_uvs) = (false, false, false);
+        let mut material: Option<riggs_exporters::Material> = None;
         for node in self
             .doc
             .nodes()
@@ -467,9 +479,68 @@ impl<'a> Reader<'a> {
                     }
                     k = k.max(inf.len());
                 }
+                // Appearance, kept only where every primitive has it (so indices still match).
+                let count = |len: usize, what: &str| {
+                    if len == n {
+                        Ok(())
+                    } else {
+                        Err(self.err(&place, format!("{len} {what} for {n} vertices")))
+                    }
+                };
+                let normals: Option<Vec<[f32; 3]>> = r.read_normals().map(|it| it.collect());
+                let uvs: Option<Vec<[f32; 2]>> =
+                    r.read_tex_coords(0).map(|t| t.into_f32().collect());
+                let colors: Option<Vec<[f32; 3]>> =
+                    r.read_colors(0).map(|c| c.into_rgb_f32().collect());
+                let first = mesh.positions.is_empty();
+                for (got, keep, acc, what) in [
+                    (normals, &mut keep_normals, &mut mesh.normals, "normals"),
+                    (colors, &mut keep_colors, &mut mesh.colors, "colours"),
+                ] {
+                    match got {
+                        Some(v) if first || *keep => {
+                            count(v.len(), what)?;
+                            *keep = true;
+                            acc.extend(v.into_iter().map(|c| c.map(finite_or_zero)));
+                        }
+                        _ => *keep = false,
+                    }
+                }
+                match uvs {
+                    Some(v) if first || keep_uvs => {
+                        count(v.len(), "texture coordinates")?;
+                        keep_uvs = true;
+                        mesh.uvs
+                            .extend(v.into_iter().map(|c| c.map(finite_or_zero)));
+                    }
+                    _ => keep_uvs = false,
+                }
+                if first {
+                    material = self.material(&prim);
+                }
                 mesh.positions.extend(pos);
                 influences.extend(infl);
             }
+        }
+        for (keep, v) in [
+            (keep_normals, &mut mesh.normals),
+            (keep_colors, &mut mesh.colors),
+        ] {
+            if !keep {
+                v.clear();
+            }
+        }
+        if !keep_uvs {
+            mesh.uvs.clear();
+        }
+        if let Some(mut m) = material {
+            // glTF shows the texture times COLOR_0, which is what the over-vertex slot holds.
+            if mesh.uvs.is_empty() {
+                m.base_color_png.clear();
+            } else if !mesh.colors.is_empty() {
+                m.base_color_over_vertex_png = std::mem::take(&mut m.base_color_png);
+            }
+            mesh.material = Some(m);
         }
         if mesh.positions.is_empty() {
             return Err(self.err("meshes", "no triangle mesh uses the skin"));
@@ -492,6 +563,46 @@ impl<'a> Reader<'a> {
         }
         mesh.influences = inf;
         Ok(mesh)
+    }
+
+    /// `prim`'s material (None for glTF's default one), its base-colour texture in
+    /// `base_color_png` when that is an embedded PNG on TEXCOORD_0.
+    fn material(&self, prim: &gltf::Primitive) -> Option<riggs_exporters::Material> {
+        let mat = prim.material();
+        mat.index()?;
+        let pbr = mat.pbr_metallic_roughness();
+        let png = pbr
+            .base_color_texture()
+            .filter(|info| info.tex_coord() == 0)
+            .and_then(|info| match info.texture().source().source() {
+                gltf::image::Source::View { view, mime_type } if mime_type == "image/png" => {
+                    let buf = self.buffers.get(view.buffer().index())?;
+                    buf.get(view.offset()..view.offset().checked_add(view.length())?)
+                        .map(<[u8]>::to_vec)
+                }
+                _ => None,
+            })
+            .filter(|b| b.starts_with(b"\x89PNG\r\n\x1a\n"));
+        let unit = |x: f32| {
+            if x.is_finite() {
+                x.clamp(0.0, 1.0)
+            } else {
+                1.0
+            }
+        };
+        let png = png.unwrap_or_default();
+        // The PNG header's width (IHDR, bytes 16..20, big-endian).
+        let texture_size = png
+            .get(16..20)
+            .map_or(0, |b| u32::from_be_bytes([b[0], b[1], b[2], b[3]]));
+        Some(riggs_exporters::Material {
+            name: mat.name().unwrap_or("material").to_string(),
+            base_color_png: png,
+            texture_size,
+            roughness: unit(pbr.roughness_factor()),
+            metallic: unit(pbr.metallic_factor()),
+            ..Default::default()
+        })
     }
 
     /// One channel's outputs (`W` floats per value) as LINEAR keys, after checking that

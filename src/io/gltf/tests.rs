@@ -234,3 +234,69 @@ fn bad_files_are_clear_errors() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn appearance_reads_back_as_written() {
+    // A textured, coloured triangle: normals, UVs, COLOR_0 and the embedded texture return.
+    let png = {
+        let mut b = Vec::new();
+        let img =
+            image::RgbImage::from_fn(4, 2, |x, y| image::Rgb([x as u8 * 60, y as u8 * 90, 7]));
+        image::DynamicImage::ImageRgb8(img)
+            .write_to(&mut std::io::Cursor::new(&mut b), image::ImageFormat::Png)
+            .unwrap();
+        b
+    };
+    let mut a = riggs_exporters::SkinnedAsset {
+        name: "tri".into(),
+        joints: vec![riggs_exporters::Joint {
+            name: "root".into(),
+            parent: None,
+            rest: riggs_exporters::Trs::default(),
+        }],
+        inverse_binds: Vec::new(),
+        mesh: Some(riggs_exporters::ProxyMesh {
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            indices: vec![0, 1, 2],
+            influences: riggs_exporters::Influences {
+                k: 1,
+                joints: vec![0; 3],
+                weights: vec![1.0; 3],
+            },
+            normals: vec![[0.0, 0.0, 1.0]; 3],
+            uvs: vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
+            colors: vec![[0.5, 0.25, 1.0]; 3],
+            material: Some(riggs_exporters::Material {
+                name: "skin".into(),
+                base_color_png: png.clone(),
+                base_color_over_vertex_png: png.clone(),
+                texture_size: 4,
+                roughness: 0.75,
+                metallic: 0.0,
+            }),
+            ..Default::default()
+        }),
+        splats: None,
+        clips: Vec::new(),
+    };
+    a.inverse_binds = a.inverse_binds_from_rest();
+    let bytes = riggs_exporters::write_glb(&a, &Default::default()).unwrap();
+    let p = std::env::temp_dir().join(format!("riggs-gltf-look-{}.glb", std::process::id()));
+    std::fs::write(&p, bytes).unwrap();
+    let back = read(&p).unwrap().asset.mesh.unwrap();
+    std::fs::remove_file(&p).unwrap();
+    let mesh = a.mesh.unwrap();
+    assert_eq!(back.normals, mesh.normals);
+    assert_eq!(back.uvs, mesh.uvs);
+    for (b, m) in back.colors.iter().zip(&mesh.colors) {
+        assert!((0..3).all(|i| (b[i] - m[i]).abs() < 1e-6), "{b:?} vs {m:?}");
+    }
+    let mat = back.material.unwrap();
+    // glTF's texture is the one over COLOR_0; USD's true-colour texture is not in the file.
+    assert_eq!(mat.base_color_over_vertex_png, png);
+    assert!(mat.base_color_png.is_empty());
+    assert_eq!(
+        (mat.name.as_str(), mat.texture_size, mat.roughness),
+        ("skin", 4, 0.75)
+    );
+}
