@@ -213,7 +213,14 @@ pub fn fit_rigid(src: &[DVec3], dst: &[DVec3], w: &[f64], q0: DQuat, prior: f64)
         h += outer(a * *w, *b - cb);
         spread += w * a.length_squared();
     }
-    let r = rotation_from_covariance(h, q0, prior * spread.max(1e-300));
+    // Coincident points, up to the rounding of their centroid, determine no rotation: the
+    // covariance would be rounding noise, so the prior is kept.
+    let noise = (1e-12 * ca.length().max(cb.length())).powi(2) * sw;
+    let r = if spread <= noise {
+        q0
+    } else {
+        rotation_from_covariance(h, q0, prior * spread.max(1e-300))
+    };
     Rigid { r, t: cb - r * ca }
 }
 
@@ -669,6 +676,79 @@ mod tests {
         let g = fit_rigid(&same, &moved, &[1.0; 4], DQuat::IDENTITY, 1e-6);
         assert!(rot_err(g.r, DQuat::IDENTITY) < 1e-9);
         assert!((g.apply(DVec3::ONE) - moved[0]).length() < 1e-12);
+    }
+
+    /// Random rigid fits on every kind of point set, at scales 1e-4 to 1e4: general and
+    /// coplanar sets are recovered exactly; collinear sets are mapped exactly, the spin about
+    /// their line following the prior; coincident points get the translation and the prior;
+    /// reflected sets still give a proper rotation. Nothing returns NaN.
+    #[test]
+    fn rigid_fits_on_random_and_degenerate_point_sets() {
+        let mut rng = crate::recon::rng::Rng::new(7);
+        let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform() as f64;
+        for case in 0..400 {
+            let scale = 10f64.powf(-4.0 + 8.0 * (case % 9) as f64 / 8.0);
+            let axis = DVec3::new(u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0)).normalize_or(DVec3::Z);
+            let r = DQuat::from_axis_angle(axis, u(0.0, std::f64::consts::PI));
+            let t = DVec3::new(u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0)) * scale;
+            let n = 3 + (case % 7);
+            let dir = DVec3::new(u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0)).normalize_or(DVec3::X);
+            let other = dir.any_orthonormal_vector();
+            let kind = case % 5;
+            let src: Vec<DVec3> = (0..n)
+                .map(|_| {
+                    let p = match kind {
+                        0 | 4 => DVec3::new(u(-1.0, 1.0), u(-1.0, 1.0), u(-1.0, 1.0)),
+                        1 => dir * u(-1.0, 1.0) + other * u(-1.0, 1.0),
+                        2 => dir * u(-1.0, 1.0),
+                        _ => DVec3::splat(0.25),
+                    };
+                    p * scale
+                })
+                .collect();
+            let dst: Vec<DVec3> = src
+                .iter()
+                .map(|a| {
+                    let b = r * *a + t;
+                    if kind == 4 {
+                        DVec3::new(-b.x, b.y, b.z)
+                    } else {
+                        b
+                    }
+                })
+                .collect();
+            let prior = DQuat::from_axis_angle(DVec3::Y, u(-1.0, 1.0));
+            let f = fit_rigid(&src, &dst, &vec![1.0; n], prior, 1e-9);
+            assert!(f.r.is_finite() && f.t.is_finite(), "case {case}: {f:?}");
+            assert!(
+                (f.r.length() - 1.0).abs() < 1e-9,
+                "case {case}: not a unit quaternion"
+            );
+            let off = src
+                .iter()
+                .zip(&dst)
+                .map(|(a, b)| (f.apply(*a) - *b).length())
+                .fold(0.0, f64::max);
+            match kind {
+                // A few random points can be nearly collinear, which leaves the spin about
+                // their line loosely held: the rotation itself is checked on larger sets.
+                0 | 1 => assert!(
+                    (n < 6 || rot_err(f.r, r) < 1e-5) && off < 1e-7 * scale,
+                    "case {case} (kind {kind}, scale {scale:e}): rotation off by {}, points by {off:e}",
+                    rot_err(f.r, r)
+                ),
+                2 | 3 => assert!(off < 1e-6 * scale, "case {case} (kind {kind}): points off by {off:e}"),
+                _ => {}
+            }
+            if kind == 3 {
+                // Compared as quaternions: acos near 1 is too coarse for this bound.
+                let gap = (f.r - prior).length().min((f.r + prior).length());
+                assert!(
+                    gap < 1e-9,
+                    "case {case}: coincident points left the prior by {gap:e}"
+                );
+            }
+        }
     }
 
     #[test]

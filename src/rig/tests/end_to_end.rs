@@ -104,7 +104,7 @@ fn scene_scale_does_not_change_the_relative_error_or_the_joints() {
     let (_, seq) = tube_sequence(&bending_poses(3, 12, 0.8));
     let o = crate::rig::RigOptions::default();
     let base = crate::rig::rig_motion(&seq, None, None, None, &o).unwrap();
-    for s in [1e-3f32, 1e4] {
+    for s in [1e-4f32, 1e4] {
         let r = crate::rig::rig_motion(&scaled(&seq, s), None, None, None, &o).unwrap();
         // f32 rounding already changes the candidate skeleton (41-48 joints before
         // merging), so a merge on the edge of the tolerance may go either way.
