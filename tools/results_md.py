@@ -1,4 +1,6 @@
-"""Writes docs/RESULTS.md (to stdout) from the measurements tools/results.sh leaves in a folder.
+"""Writes docs/RESULTS.md (to stdout) from the measurements tools/results.sh leaves in a folder,
+and refreshes the README's summary table (between its `<!-- results -->` and
+`<!-- /results -->` markers) from the default-preset video runs.
 
     .venv/bin/python tools/results_md.py target/results > docs/RESULTS.md
 
@@ -94,6 +96,54 @@ def text_section(d: Path, title: str, what: str) -> list[str]:
     return [f"## {title}", "", meta_line(d), what, "", "```text", (d / "bench.txt").read_text().rstrip(), "```", ""]
 
 
+def fuzz_section(d: Path) -> list[str]:
+    out = ["## Fuzzing", "", meta_line(d),
+           "Each reader's libFuzzer target (fuzz/), 1 s per input, 2 GiB of memory, debug assertions on; "
+           "coverage: libFuzzer's edge count at the end; found: inputs that crashed, hung or ran out of "
+           "memory in this run (each fixed and replayed by tests/fuzz_regressions.rs).", "",
+           "| target | seconds | executions | coverage | features | corpus | found |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
+    for p in sorted(d.glob("*.json")):
+        if p.name == "meta.json":
+            continue
+        r = json.loads(p.read_text())
+        out.append(f"| {r['target']} | {r['seconds']} | {r['executions']:,} | {r['coverage']} | {r['features']} "
+                   f"| {r['corpus']} | {r['artifacts']} |")
+    return out + [""]
+
+
+def readme_table(d: Path) -> list[str]:
+    """The README's short table: the default preset's video runs."""
+    m = json.loads((d / "meta.json").read_text())
+    out = [f"Commit `{m['commit']}`, {m['cpu']} ({m['cores']} cores), {m['date'][:10]}; test-view PSNR, "
+           "CD-J2J in % of the diagonal, leaves: the truth's leaf joints with a rig joint within 5 %.", "",
+           "| video | node dB | skinned dB | asset dB | joints / moving | CD-J2J | leaves | minutes |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name in [*ZOO, "cesiumman"]:
+        p = d / f"{name}.json"
+        if not p.is_file() or p.stat().st_size == 0:
+            continue
+        r = json.loads(p.read_text())
+        a = {}
+        ap = d / f"{name}.asset.json"
+        if ap.is_file() and ap.stat().st_size:
+            a = json.loads(ap.read_text().strip().splitlines()[-1])
+        out.append(f"| {name} | {num(r['psnr_nodes'], '{:.1f}')} | {num(r['psnr_skinned'], '{:.1f}')} "
+                   f"| {num(a.get('psnr_asset'), '{:.1f}')} | {r['joints']} / {num(r['rig'].get('gt_moving_joints'), '{}')} "
+                   f"| {num(r.get('cd_j2j_pct'), '{:.1f}')} | {num(r.get('leaf_recall'), '{:.2f}')} | {r['seconds'] / 60:.1f} |")
+    return out
+
+
+def refresh_readme(readme: Path, table: list[str]) -> None:
+    text = readme.read_text()
+    begin, end = "<!-- results -->", "<!-- /results -->"
+    if begin not in text or end not in text:
+        return
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    readme.write_text(head + begin + "\n" + "\n".join(table) + "\n" + end + tail)
+
+
 def main() -> int:
     root = Path(sys.argv[1])
     lines = ["# Results", "",
@@ -115,6 +165,10 @@ def main() -> int:
         lines += render_section(root / "render")
     if (root / "export" / "meta.json").is_file():
         lines += text_section(root / "export", "Export", "100k splats, 50 joints x 200 frames to GLB and USDA.")
+    if (root / "video" / "meta.json").is_file():
+        refresh_readme(Path(__file__).resolve().parent.parent / "README.md", readme_table(root / "video"))
+    if (root / "fuzz" / "meta.json").is_file():
+        lines += fuzz_section(root / "fuzz")
     print("\n".join(lines))
     return 0
 

@@ -4,6 +4,7 @@
 #     (numpy, pytest, usd-core, trimesh, pyvista + vtk, Blender's bpy 5.0.1).
 #   - tools/node_modules (git-ignored): gltf-validator and three, `npm ci` from package-lock.json.
 #   - Mesa's lavapipe Vulkan driver (Debian mesa-vulkan-drivers) for the renderer's wgpu tests.
+#   - cargo-fuzz (crates.io) and the nightly toolchain for the fuzz smoke run (tools/fuzz.sh).
 #   - Godot 3.2's headless build (Debian godot3-server): its importer and runtime check the GLBs.
 # Only package registries are used (PyPI, npm, Debian). A stamp file holding a hash of the pin
 # files makes a re-run a fast no-op; change a pin and the next run reinstalls.
@@ -30,11 +31,11 @@ wanted_stamp() {
 up_to_date() {
   [[ -f "$STAMP" && "$(cat "$STAMP")" == "$(wanted_stamp)" ]] \
     && [[ -x "$VENV/bin/python" && -f tools/node_modules/.package-lock.json ]] \
-    && lavapipe_present && command -v godot3-server >/dev/null
+    && lavapipe_present && command -v godot3-server >/dev/null && command -v cargo-fuzz >/dev/null
 }
 
 if up_to_date; then
-  say "up to date (.venv, tools/node_modules, lavapipe, godot3-server)"
+  say "up to date (.venv, tools/node_modules, lavapipe, godot3-server, cargo-fuzz)"
   exit 0
 fi
 
@@ -75,6 +76,16 @@ if ! command -v godot3-server >/dev/null; then
   say "installing Godot 3.2 headless (godot3-server)"
   apt_install godot3-server
   command -v godot3-server >/dev/null || die "godot3-server installed but not on PATH"
+fi
+
+# The fuzz smoke run (tools/fuzz.sh) needs the nightly toolchain and cargo-fuzz.
+if ! cargo +nightly --version >/dev/null 2>&1; then
+  say "adding the nightly toolchain (for cargo fuzz)"
+  rustup toolchain install nightly --profile minimal || die "no nightly toolchain and rustup cannot add one"
+fi
+if ! command -v cargo-fuzz >/dev/null; then
+  say "installing cargo-fuzz (crates.io)"
+  cargo install cargo-fuzz --locked --quiet || die "cargo install cargo-fuzz failed"
 fi
 
 # Style checks need rustfmt and clippy beside the toolchain.

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The whole riggs test suite: set-up, style (fmt, clippy), cargo build, cargo test, then the
-# Python validators.
+# The whole riggs test suite: set-up, style (fmt, clippy), cargo build, cargo test, the
+# Python validators, then a few seconds of every fuzz target.
 # Exits non-zero if any step fails (pytest collecting no test counts as a failure) and closes
 # with one summary line of the counts. Logs go to target/test-logs/.
 set -uo pipefail
@@ -52,6 +52,11 @@ case $py_rc in
   5) failed_steps+=("pytest collected no test") ;;
   *) failed_steps+=("pytest (exit $py_rc)") ;;
 esac
+
+step "fuzz smoke: every reader's fuzz target for a few seconds (tools/fuzz.sh all 3)"
+if ! bash tools/fuzz.sh all "${RIGGS_FUZZ_SECONDS:-3}" 2>&1 | tee "$LOGS/fuzz.log"; then
+  failed_steps+=("fuzz smoke (inputs in fuzz/artifacts/)")
+fi
 
 # Counts: cargo's "test result: ... N passed; M failed; K ignored" lines, pytest's last line.
 sum_cargo() {

@@ -1,3 +1,6 @@
 #![no_main]
-//! Fuzz target: see riggs_fuzz::gaussian_ply.
-libfuzzer_sys::fuzz_target!(|data: &[u8]| riggs_fuzz::gaussian_ply(data));
+//! Fuzz target: see riggs_fuzz::gaussian_ply. Errors are the reader doing its job; only panics, hangs
+//! and allocations past the limits are findings.
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = riggs_fuzz::gaussian_ply(data);
+});

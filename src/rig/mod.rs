@@ -64,14 +64,12 @@ pub struct RigOptions {
     /// A split is kept when it lowers the fitting RMSE by at least this fraction.
     pub split_gain: f64,
     /// A split must also lower it by this fraction of the diagonal: the merge tolerance gives
-    /// smaller gains mostly back, so they only add joints (RiggedFigure: a third split round
-    /// added 3 joints for 0.032 -> 0.019 % of the diagonal).
+    /// smaller gains mostly back, so they only add joints.
     pub split_floor: f64,
     /// Levenberg-Marquardt iterations per frame in the structure search (the first fit,
     /// pivots, splits, merges); the final refit and the polish use `fit.gn_iters`. Two
     /// leave the search's fits less settled into the current structure, so more splits
-    /// pay off (CesiumMan over ten prior strengths: 0.158 -> 0.115 % mean RMSE with 4 split
-    /// rounds).
+    /// pay off.
     pub search_gn_iters: usize,
     /// Outer iterations of the warm refit after each refinement round and after merging.
     pub refine_iters: usize,

@@ -19,8 +19,8 @@ const SPLIT_BATCH: usize = 3;
 
 /// Splits the worst-fitting bones at their midpoints, `SPLIT_BATCH` per round; each round
 /// is refitted, its pivots refined from the motion, and kept only when the error falls by
-/// `split_gain` and `split_floor`. A batched trial costs what a single split's does
-/// (CesiumMan: three rounds of three 0.141 % in 9 s, eight single splits 0.130 % in 15 s).
+/// `split_gain` and `split_floor`. A batched trial costs what a single split's does, so
+/// batches reach nearly the single splits' error in about half the time (EXPERIMENTS.md).
 pub(super) fn split_rounds(
     mut bones: Bones,
     mut st: fit::Fit,
@@ -123,13 +123,12 @@ pub(super) fn merge_rounds(
 }
 
 /// Every how many fitted frames the structure search (first fit, pivots, splits, merges)
-/// looks at. Against every frame, CesiumMan over ten prior strengths: 0.158 % mean RMSE
-/// (0.165), max 0.220 % (0.269), 3.9 s (6.2); the creatures about as accurate, 30-40 % faster.
+/// looks at: neighbouring frames repeat each other, so every other one decides the structure
+/// as well as all of them, in about two thirds of the time (EXPERIMENTS.md).
 const SEARCH_STRIDE: usize = 2;
 
-/// Fewest frames the structure search sees: on a 20-frame capture (16 fitted) every other
-/// frame left the bending chain of `riggs bench rig` 26 joints and 23 % held-out error (14,
-/// 2.7 % with all of them).
+/// Fewest frames the structure search sees: on short captures every other frame is too few
+/// to tell bends from noise, and the skeleton grows spurious joints.
 const MIN_SEARCH_FRAMES: usize = 16;
 
 /// Every `stride`-th frame of a capture, and the way back to all of them.
@@ -195,10 +194,9 @@ const WEAK_CHAIN_SUPPORT: f64 = 0.1;
 /// Reattachments tried per pass, best-ranked first.
 const REATTACH_TRIES: usize = 3;
 
-/// A reattachment whose first refit ends within this factor of the limit gets a second
-/// (which lowers the error by 1-10 % on CesiumMan, 10-25 % on RiggedFigure). From hard
-/// weights RiggedFigure's moves end at 1.2-1.4x after the first (1.03-1.05x from the soft
-/// ones); 1.4 instead of 1.12 gave it 4 joints at five of ten prior strengths, not three.
+/// A reattachment whose first refit ends within this factor of the limit gets a second:
+/// a move refitted from hard weights lands well above the limit after one refit and settles
+/// below it after two, so a tighter factor refuses moves that were right.
 const REATTACH_NEAR: f64 = 1.4;
 
 impl MergeSearch<'_> {
@@ -256,8 +254,8 @@ impl MergeSearch<'_> {
         self.within(&nr, &s4).then_some((nr, s4))
     }
     /// Tries moving parts hung below chains of weak bones to the bone they turn against; the
-    /// first whose refit, with refined pivots, meets the limit is made. CesiumMan: 29 -> 27 joints,
-    /// 0.119 -> 0.106 %; RiggedFigure 8 -> 5 (its torso hung from an arm).
+    /// first whose refit, with refined pivots, meets the limit is made (a torso hung from an
+    /// arm is the typical case: it moves with the bone it turns against).
     fn reattach(&self, bones: &Bones, st: &fit::Fit) -> Option<(Bones, fit::Fit)> {
         let n = bones.len();
         let support = st.w.support(n);
