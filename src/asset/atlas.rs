@@ -82,8 +82,26 @@ pub fn build(positions: &[[f32; 3]], faces: &[[u32; 3]], size: u32) -> Atlas {
         .collect();
     let axes: Vec<usize> = normals.iter().map(|n| dominant_axis(*n)).collect();
     let charts = split_folds(connected_charts(faces, &axes), faces, positions);
-    pack(charts, faces, positions.len(), size)
+    // Gutters take texels from every chart: when they would take most of the texture (many
+    // small charts on a small texture), a larger texture keeps the asked density.
+    let area: f32 = charts
+        .iter()
+        .map(|c| (c.hi[0] - c.lo[0]) * (c.hi[1] - c.lo[1]))
+        .sum::<f32>()
+        .max(1e-30);
+    let mut size = size.max(1);
+    loop {
+        let a = pack(&charts, faces, positions.len(), size);
+        let ideal = size as f32 / area.sqrt();
+        if a.density >= 0.5 * ideal || size >= MAX_SIZE {
+            return a;
+        }
+        size *= 2;
+    }
 }
+
+/// The largest texture [`build`] grows to.
+pub const MAX_SIZE: u32 = 4096;
 
 /// Connected components of faces sharing an edge and an axis.
 fn connected_charts(faces: &[[u32; 3]], axes: &[usize]) -> Vec<(Vec<usize>, usize)> {
@@ -154,8 +172,22 @@ fn split_folds(
     for (members, axis) in charts {
         let c = project(members, axis);
         if c.faces.len() > 1 && folds(&c) {
-            for f in c.faces {
-                out.push(project(vec![f], axis));
+            // Layers: each takes, in the chart's order, every face that overlaps none it
+            // already holds. A fold has a few layers, so this keeps the charts few (one chart
+            // per face would leave more gutter than texture on a noisy surface).
+            let mut rest = c.faces;
+            while !rest.is_empty() {
+                let layer = fold_free(&project(rest.clone(), axis));
+                let (mut keep, mut left) = (Vec::new(), Vec::new());
+                for (f, free) in rest.into_iter().zip(layer) {
+                    if free {
+                        keep.push(f);
+                    } else {
+                        left.push(f);
+                    }
+                }
+                out.push(project(keep, axis));
+                rest = left;
             }
         } else {
             out.push(c);
@@ -164,17 +196,47 @@ fn split_folds(
     out
 }
 
-/// Whether two faces of a projected chart cover the same point: faces are rasterised on a
-/// grid of about 64 cells per face, and a cell centre inside two faces is a fold.
-fn folds(c: &Chart) -> bool {
+/// Which faces of a projected chart, taken in order, overlap none of those taken before them
+/// (the first face always does).
+fn fold_free(c: &Chart) -> Vec<bool> {
+    let (cell, w, h) = grid(c);
+    let mut owner = vec![u32::MAX; w * h];
+    c.uv.iter()
+        .enumerate()
+        .map(|(fi, t)| {
+            let mut cells = Vec::new();
+            let mut clash = false;
+            raster(t, c.lo, cell, w, h, |x, y| {
+                clash |= owner[y * w + x] != u32::MAX;
+                cells.push(y * w + x);
+            });
+            if !clash || fi == 0 {
+                for i in cells {
+                    owner[i] = fi as u32;
+                }
+            }
+            !clash || fi == 0
+        })
+        .collect()
+}
+
+/// The overlap grid of a projected chart: cell side and size, about 64 cells per face.
+fn grid(c: &Chart) -> (f32, usize, usize) {
     let n = c.faces.len();
     let ext = [c.hi[0] - c.lo[0], c.hi[1] - c.lo[1]];
     let area = (ext[0] * ext[1]).max(1e-30);
     let cell = (area / (64.0 * n as f32)).sqrt().max(1e-12);
-    let (w, h) = (
+    (
+        cell,
         ((ext[0] / cell) as usize + 1).min(4096),
         ((ext[1] / cell) as usize + 1).min(4096),
-    );
+    )
+}
+
+/// Whether two faces of a projected chart cover the same point: faces are rasterised on a
+/// grid of about 64 cells per face, and a cell centre inside two faces is a fold.
+fn folds(c: &Chart) -> bool {
+    let (cell, w, h) = grid(c);
     let mut owner = vec![u32::MAX; w * h];
     for (fi, t) in c.uv.iter().enumerate() {
         let mut fold = false;
@@ -235,8 +297,8 @@ fn raster(
 
 /// Shelf packing at the largest density that fits `size`: charts sorted by height, placed
 /// left to right with the gutter on every side, a new shelf when a row is full.
-fn pack(charts: Vec<Chart>, faces: &[[u32; 3]], vertices: usize, size: u32) -> Atlas {
-    let fits = |density: f32| -> bool { place(&charts, density, size).is_some() };
+fn pack(charts: &[Chart], faces: &[[u32; 3]], vertices: usize, size: u32) -> Atlas {
+    let fits = |density: f32| -> bool { place(charts, density, size).is_some() };
     // Largest density that fits: grow until it fails, then bisect.
     let total_area: f32 = charts
         .iter()
@@ -258,7 +320,7 @@ fn pack(charts: Vec<Chart>, faces: &[[u32; 3]], vertices: usize, size: u32) -> A
         }
     }
     let density = lo;
-    let origins = place(&charts, density, size).unwrap_or_else(|| vec![[0.0; 2]; charts.len()]);
+    let origins = place(charts, density, size).unwrap_or_else(|| vec![[0.0; 2]; charts.len()]);
     // Split vertices: one output vertex per (input vertex, chart).
     let mut source = Vec::new();
     let mut uvs = Vec::new();
@@ -423,10 +485,65 @@ mod tests {
     }
 
     #[test]
+    fn a_spiral_ramp_folds_into_a_few_layers_not_one_chart_per_face() {
+        // Three turns of a ramp facing mostly +y: one connected +y chart whose turns lie over
+        // each other in projection.
+        let (turns, steps, rings) = (3usize, 40usize, 4usize);
+        let mut p = Vec::new();
+        for s in 0..=turns * steps {
+            let a = s as f32 / steps as f32 * std::f32::consts::TAU;
+            for r in 0..=rings {
+                let rad = 1.0 + r as f32 * 0.25;
+                p.push([rad * a.cos(), 0.02 * s as f32, rad * a.sin()]);
+            }
+        }
+        let id = |s: usize, r: usize| (s * (rings + 1) + r) as u32;
+        let mut f = Vec::new();
+        for s in 0..turns * steps {
+            for r in 0..rings {
+                f.push([id(s, r), id(s, r + 1), id(s + 1, r + 1)]);
+                f.push([id(s, r), id(s + 1, r + 1), id(s + 1, r)]);
+            }
+        }
+        let a = build(&p, &f, 128);
+        assert_no_overlap(&a);
+        assert!(
+            a.charts <= 4 * turns,
+            "{} charts for {} faces",
+            a.charts,
+            f.len()
+        );
+        // Thousands of single-face charts would leave no room but gutters.
+        assert!(a.density > 10.0, "density {}", a.density);
+    }
+
+    #[test]
+    fn many_small_charts_get_a_larger_texture_instead_of_no_density() {
+        // 600 separate tiny triangles facing every way, on a 16-texel texture.
+        let mut p = Vec::new();
+        let mut f = Vec::new();
+        for i in 0..600u32 {
+            let o = [(i % 10) as f32, (i / 10 % 10) as f32, (i / 100) as f32];
+            let d = 0.3;
+            p.extend([
+                o,
+                [o[0] + d, o[1], o[2]],
+                [o[0], o[1] + d, o[2] + d * (i % 3) as f32],
+            ]);
+            f.push([3 * i, 3 * i + 1, 3 * i + 2]);
+        }
+        let a = build(&p, &f, 16);
+        assert_no_overlap(&a);
+        assert!(a.size > 16, "the texture stayed at {}", a.size);
+        assert!(a.density > 1.0, "density {}", a.density);
+    }
+
+    #[test]
     fn a_finer_texture_gets_a_higher_density() {
         let (p, f) = cube();
-        let small = build(&p, &f, 32);
-        let large = build(&p, &f, 256);
+        let small = build(&p, &f, 64);
+        let large = build(&p, &f, 512);
+        assert_eq!((small.size, large.size), (64, 512));
         assert!(
             large.density > 6.0 * small.density,
             "{} vs {}",

@@ -66,6 +66,27 @@ pub fn read(path: &Path) -> Result<GltfAsset, IoError> {
 fn parse_document(path: &Path, bytes: &[u8]) -> Result<gltf::Gltf, IoError> {
     let doc_err = |e: String| IoError::format(path, "document", e);
     let (json, blob) = if bytes.starts_with(b"glTF") {
+        // The gltf crate subtracts the header's size from its length field unchecked.
+        let length = bytes
+            .get(8..12)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+        match length {
+            None => {
+                return Err(IoError::format(
+                    path,
+                    "GLB header",
+                    format!("{} bytes, shorter than the 12-byte header", bytes.len()),
+                ))
+            }
+            Some(n) if n < 12 => {
+                return Err(IoError::format(
+                    path,
+                    "GLB header",
+                    format!("total length {n} is shorter than the 12-byte header"),
+                ))
+            }
+            _ => {}
+        }
         let glb = gltf::binary::Glb::from_slice(bytes).map_err(|e| doc_err(e.to_string()))?;
         (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
     } else {
