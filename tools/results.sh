@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Measures riggs' current figures and rewrites docs/RESULTS.md from them.
 #
-#   bash tools/results.sh [--only rig,video,quick,render,export,recon] [--out DIR]
+#   bash tools/results.sh [--only rig,video,quick,render,export,recon,fuzz] [--rows NAMES] [--out DIR]
+#
+# --rows snake,cesiumman re-measures only those rows of the video and quick sections, keeps the
+# section's stamp, and marks each row with the commit it was measured at (NAME.commit).
 #
 # Sections (each writes DIR/<section>/ with its JSON and a meta.json naming the commit, the
 # CPU and the date, so a section re-run alone keeps the others' stamps):
@@ -12,16 +15,19 @@
 #   render  riggs bench render (CPU rows; wgpu rows when an adapter is found)
 #   export  riggs bench export
 #   recon   riggs bench recon (jumpingjack, quick and default)
-# Default: every section. Needs ../shared for the glTF assets, the walker's BVH and CesiumMan.
+#   fuzz    tools/fuzz.sh all $FUZZ_SECONDS (600 unless set) per target; only when asked for
+# Default: every section but fuzz. Needs ../shared for the glTF assets, the walker's BVH and CesiumMan.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
 OUT="$ROOT/target/results"
 ONLY="rig,video,quick,render,export,recon"
+ROWS=""
 while [[ $# -gt 0 ]]; do
   case $1 in
     --only) ONLY=$2; shift 2 ;;
     --out) OUT=$2; shift 2 ;;
+    --rows) ROWS=$2; shift 2 ;;
     *) echo "results.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -60,19 +66,23 @@ if want rig; then
   done
   for c in $ZOO; do "$BIN" -q rig "$OUT/data/$c" --out "$OUT/rig/$c" --json > "$OUT/rig/$c.json"; done
 fi
+row() { [[ -z $ROWS || ",$ROWS," == *",$1,"* ]]; }
 for preset in video quick; do
   want $preset || continue
   flag=""; [[ $preset == quick ]] && flag="--quick"
-  stamp $preset "riggs run DATASET --out DIR $flag --json"
+  if [[ -z $ROWS ]]; then
+    stamp $preset "riggs run DATASET --out DIR $flag --json"
+    rm -f "$OUT/$preset"/*.commit
+  fi
   synth_zoo
-  for c in $ZOO; do
-    timed "$OUT/$preset/$c" "$OUT/$preset/$c.json" -- "$BIN" -q run "$OUT/data/$c" --out "$OUT/$preset/$c" $flag --json
-    .venv/bin/python tools/asset_psnr.py "$OUT/$preset/$c" "$OUT/data/$c" --json > "$OUT/$preset/$c.asset.json"
+  for c in $ZOO cesiumman; do
+    row "$c" || continue
+    data="$OUT/data/$c"; [[ $c == cesiumman ]] && data="$SHARED/data/video/cesiumman"
+    rm -rf "$OUT/$preset/$c"
+    timed "$OUT/$preset/$c" "$OUT/$preset/$c.json" -- "$BIN" -q run "$data" --out "$OUT/$preset/$c" $flag --json
+    .venv/bin/python tools/asset_psnr.py "$OUT/$preset/$c" "$data" --json > "$OUT/$preset/$c.asset.json"
+    [[ -n $ROWS ]] && echo "$COMMIT" > "$OUT/$preset/$c.commit"
   done
-  timed "$OUT/$preset/cesiumman" "$OUT/$preset/cesiumman.json" -- \
-    "$BIN" -q run "$SHARED/data/video/cesiumman" --out "$OUT/$preset/cesiumman" $flag --json
-  .venv/bin/python tools/asset_psnr.py "$OUT/$preset/cesiumman" "$SHARED/data/video/cesiumman" --json \
-    > "$OUT/$preset/cesiumman.asset.json"
 done
 if want render; then
   stamp render "riggs bench render --sizes 200,400,800 --gaussians 10k,50k,100k --json"
@@ -85,6 +95,12 @@ fi
 if want recon; then
   stamp recon "riggs bench recon --out DIR"
   "$BIN" -q bench recon --out "$OUT/recon" > "$OUT/recon/bench.txt"
+fi
+if want fuzz; then
+  secs=${FUZZ_SECONDS:-600}
+  stamp fuzz "bash tools/fuzz.sh all $secs"
+  bash tools/fuzz.sh all "$secs" || echo "results.sh: the fuzzers found inputs (fuzz/artifacts/)" >&2
+  cp target/fuzz/*.json "$OUT/fuzz/"
 fi
 .venv/bin/python tools/results_md.py "$OUT" > docs/RESULTS.md
 echo "results.sh: wrote docs/RESULTS.md from $OUT"

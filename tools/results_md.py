@@ -43,6 +43,13 @@ def rig_section(d: Path) -> list[str]:
     return out + [""]
 
 
+def row_label(d: Path, name: str) -> str:
+    """The row's name, with its commit when it was re-measured later than its section
+    (tools/results.sh --rows leaves NAME.commit beside the row)."""
+    c = d / f"{name}.commit"
+    return f"{name} (at `{c.read_text().strip()}`)" if c.is_file() else name
+
+
 def video_section(d: Path, title: str) -> list[str]:
     out = [f"## {title}", "", meta_line(d),
            "Test PSNR/SSIM on the held-out cameras; skinned: the exported rig driving the Gaussians "
@@ -68,7 +75,8 @@ def video_section(d: Path, title: str) -> list[str]:
         if ap.is_file() and ap.stat().st_size:
             a = json.loads(ap.read_text().strip().splitlines()[-1])
         parts = m.get("surface", {}).get("parts")
-        out.append(f"| {name} | {num(m['psnr_nodes'])} | {num(m['ssim_nodes'], '{:.3f}')} | {num(m['psnr_skinned'])} "
+        label = row_label(d, name)
+        out.append(f"| {label} | {num(m['psnr_nodes'])} | {num(m['ssim_nodes'], '{:.3f}')} | {num(m['psnr_skinned'])} "
                    f"({num(m['psnr_skinned_before_finetune'])}) | {num(m['ssim_skinned'], '{:.3f}')} | {num(a.get('psnr_asset'))} "
                    f"| {num(a.get('silhouette_iou'), '{:.3f}')} | {num(parts, '{}')} | {m['joints']} / {num(gt, '{}')} "
                    f"| {num(m.get('cd_j2j_pct'))} | {num(m.get('leaf_recall'), '{:.2f}')} | {num(m.get('leaf_worst_pct'))} "
@@ -128,7 +136,7 @@ def readme_table(d: Path) -> list[str]:
         ap = d / f"{name}.asset.json"
         if ap.is_file() and ap.stat().st_size:
             a = json.loads(ap.read_text().strip().splitlines()[-1])
-        out.append(f"| {name} | {num(r['psnr_nodes'], '{:.1f}')} | {num(r['psnr_skinned'], '{:.1f}')} "
+        out.append(f"| {row_label(d, name)} | {num(r['psnr_nodes'], '{:.1f}')} | {num(r['psnr_skinned'], '{:.1f}')} "
                    f"| {num(a.get('psnr_asset'), '{:.1f}')} | {r['joints']} / {num(r['rig'].get('gt_moving_joints'), '{}')} "
                    f"| {num(r.get('cd_j2j_pct'), '{:.1f}')} | {num(r.get('leaf_recall'), '{:.2f}')} | {r['seconds'] / 60:.1f} |")
     return out
