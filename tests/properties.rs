@@ -4,10 +4,11 @@
 //! read back by riggs' reader, and the file must reproduce the motion as written (within f32
 //! rounding of the scene's size) at the keys and between them.
 
-mod common;
+#[path = "common/lcg.rs"]
+mod lcg;
 
-use common::Lcg;
 use glam::{DQuat, DVec3};
+use lcg::Lcg;
 use riggs_exporters::{
     as_written, write_glb, Channel, ChannelValues, Clip, ExportOptions, Influences, Joint,
     ProxyMesh, SkinnedAsset, Trs,

@@ -75,6 +75,7 @@ failed=()
 for t in $WHICH; do
   seed "$t"
   mkdir -p "fuzz/artifacts/$t"
+  before=$(ls "fuzz/artifacts/$t" | wc -l)
   log="$STATS/$t.log"
   echo "fuzz.sh: $t for $SECONDS_EACH s"
   set +e
@@ -89,7 +90,7 @@ for t in $WHICH; do
   cov=$(grep -oE 'cov: [0-9]+' "$log" | tail -1 | grep -oE '[0-9]+' || true)
   ft=$(grep -oE 'ft: [0-9]+' "$log" | tail -1 | grep -oE '[0-9]+' || true)
   corpus=$(ls "fuzz/corpus/$t" | wc -l)
-  crashes=$(ls "fuzz/artifacts/$t" | wc -l)
+  crashes=$(( $(ls "fuzz/artifacts/$t" | wc -l) - before ))
   printf '{"target": "%s", "seconds": %s, "executions": %s, "coverage": %s, "features": %s, "corpus": %s, "artifacts": %s, "exit": %s}\n' \
     "$t" "$SECONDS_EACH" "${runs:-0}" "${cov:-0}" "${ft:-0}" "$corpus" "$crashes" "$rc" > "$STATS/$t.json"
   cat "$STATS/$t.json"

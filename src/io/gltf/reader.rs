@@ -575,7 +575,10 @@ impl<'a> Reader<'a> {
             .base_color_texture()
             .filter(|info| info.tex_coord() == 0)
             .and_then(|info| match info.texture().source().source() {
-                gltf::image::Source::View { view, mime_type } if mime_type == "image/png" => {
+                gltf::image::Source::View {
+                    view,
+                    mime_type: "image/png",
+                } => {
                     let buf = self.buffers.get(view.buffer().index())?;
                     buf.get(view.offset()..view.offset().checked_add(view.length())?)
                         .map(<[u8]>::to_vec)

@@ -212,7 +212,7 @@ fn bad_files_are_clear_errors() {
     let d = std::env::temp_dir().join(format!("riggs-gltf-bad-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     let cases: [(&str, &[u8], &str); 3] = [
-        ("trunc.glb", b"glTF\x02\x00\x00\x00", "document"),
+        ("trunc.glb", b"glTF\x02\x00\x00\x00", "GLB header"),
         (
             "noskin.gltf",
             br#"{"asset": {"version": "2.0"}}"#,
