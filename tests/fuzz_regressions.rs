@@ -53,6 +53,21 @@ fn crafted_inputs_are_clear_errors() {
     ] {
         refused(target, input, what);
     }
+    // A valid skinned GLB whose channel path is misspelt (same length, so the chunk sizes
+    // hold): the gltf crate does not validate paths and unwrapped it (a fuzz finding).
+    let glb = skinned_glb();
+    let at = glb
+        .windows(17)
+        .position(|w| w == b"\"path\":\"rotation\"")
+        .expect("the clip has a rotation channel");
+    let mut bad = glb.clone();
+    bad[at..at + 17].copy_from_slice(b"\"path\":\"rotatiox\"");
+    assert_eq!(
+        targets::gltf(&glb),
+        Ok(()),
+        "the unpatched file reads"
+    );
+    refused("gltf", &bad, "a channel whose path is not a property");
     let dataset = targets::pack(&[(
         "transforms_train.json".into(),
         br#"{"camera_angle_x": 0.7, "frames": [{"file_path": "./train/r_000", "time": 0.0, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}]}"#.to_vec(),
@@ -68,4 +83,42 @@ fn crafted_inputs_are_clear_errors() {
         &targets::pack(&[("skeleton.json".into(), b"[".to_vec())]),
         "a truncated ground-truth file",
     );
+}
+
+/// A two-joint skinned triangle with a rotation clip, as riggs writes it.
+fn skinned_glb() -> Vec<u8> {
+    use riggs_exporters::{
+        write_glb, Channel, ChannelValues, Clip, Influences, Joint, ProxyMesh, SkinnedAsset, Trs,
+    };
+    let joint = |name: &str, parent| Joint {
+        name: name.into(),
+        parent,
+        rest: Trs::default(),
+    };
+    let mut a = SkinnedAsset {
+        name: "tri".into(),
+        joints: vec![joint("root", None), joint("tip", Some(0))],
+        mesh: Some(ProxyMesh {
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            indices: vec![0, 1, 2],
+            influences: Influences {
+                k: 1,
+                joints: vec![0, 1, 1],
+                weights: vec![1.0; 3],
+            },
+            ..Default::default()
+        }),
+        clips: vec![Clip {
+            name: "turn".into(),
+            channels: vec![Channel {
+                joint: 1,
+                times: vec![0.0, 1.0],
+                values: ChannelValues::Rotation(vec![[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.6, 0.8]]),
+            }],
+            morph_weights: None,
+        }],
+        ..Default::default()
+    };
+    a.inverse_binds = a.inverse_binds_from_rest();
+    write_glb(&a, &Default::default()).expect("a valid asset")
 }

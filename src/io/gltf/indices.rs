@@ -125,6 +125,25 @@ pub fn check(doc: &Value) -> Result<(), (String, String)> {
         for (place, v) in found {
             index_in(&place, v, n, "samplers of the animation")?;
         }
+        // The gltf crate does not validate a channel's path and unwraps it when read.
+        let mut paths = Vec::new();
+        walk(
+            anim,
+            &["channels", "*", "target", "path"],
+            format!("animations[{i}]"),
+            &mut paths,
+        );
+        for (place, v) in paths {
+            if !matches!(
+                v.as_str(),
+                Some("translation" | "rotation" | "scale" | "weights")
+            ) {
+                return Err((
+                    place,
+                    format!("{v} is not translation, rotation, scale or weights"),
+                ));
+            }
+        }
     }
     Ok(())
 }
@@ -179,5 +198,12 @@ mod tests {
             assert_eq!(p, place, "{problem}");
             assert!(problem.contains("index"), "{problem}");
         }
+        // A channel path the gltf crate would unwrap (a fuzz finding).
+        let mut d = doc();
+        d["animations"][0]["channels"][0]["target"]["path"] = json!("translapion");
+        let (p, problem) = check(&d).unwrap_err();
+        assert_eq!(p, "animations[0].channels[0].target.path", "{problem}");
+        d["animations"][0]["channels"][0]["target"]["path"] = json!("rotation");
+        assert_eq!(check(&d), Ok(()));
     }
 }
