@@ -62,11 +62,7 @@ fn crafted_inputs_are_clear_errors() {
         .expect("the clip has a rotation channel");
     let mut bad = glb.clone();
     bad[at..at + 17].copy_from_slice(b"\"path\":\"rotatiox\"");
-    assert_eq!(
-        targets::gltf(&glb),
-        Ok(()),
-        "the unpatched file reads"
-    );
+    assert_eq!(targets::gltf(&glb), Ok(()), "the unpatched file reads");
     refused("gltf", &bad, "a channel whose path is not a property");
     let dataset = targets::pack(&[(
         "transforms_train.json".into(),

@@ -115,7 +115,8 @@ def fuzz_section(d: Path) -> list[str]:
         if p.name == "meta.json":
             continue
         r = json.loads(p.read_text())
-        out.append(f"| {r['target']} | {r['seconds']} | {r['executions']:,} | {r['coverage']} | {r['features']} "
+        name = f"{r['target']} (at `{r['commit']}`)" if r.get("commit") else r["target"]
+        out.append(f"| {name} | {r['seconds']} | {r['executions']:,} | {r['coverage']} | {r['features']} "
                    f"| {r['corpus']} | {r['artifacts']} |")
     return out + [""]
 
