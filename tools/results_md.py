@@ -50,6 +50,19 @@ def row_label(d: Path, name: str) -> str:
     return f"{name} (at `{c.read_text().strip()}`)" if c.is_file() else name
 
 
+def video_rows(d: Path):
+    """(name, run metrics, asset metrics or {}) of each measured video of a section."""
+    for name in [*ZOO, "cesiumman"]:
+        p = d / f"{name}.json"
+        if not p.is_file() or p.stat().st_size == 0:
+            continue
+        a = {}
+        ap = d / f"{name}.asset.json"
+        if ap.is_file() and ap.stat().st_size:
+            a = json.loads(ap.read_text().strip().splitlines()[-1])
+        yield name, json.loads(p.read_text()), a
+
+
 def video_section(d: Path, title: str) -> list[str]:
     out = [f"## {title}", "", meta_line(d),
            "Test PSNR/SSIM on the held-out cameras; skinned: the exported rig driving the Gaussians "
@@ -59,21 +72,13 @@ def video_section(d: Path, title: str) -> list[str]:
            "diagonal; s: the whole run; MiB: peak resident memory.", "",
            "| dataset | node dB | node SSIM | skinned dB (before) | skinned SSIM | asset dB | IoU | parts | joints / GT moving | CD-J2J | leaves reached | farthest leaf | s | MiB |",
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for name in [*ZOO, "cesiumman"]:
-        p = d / f"{name}.json"
-        if not p.is_file() or p.stat().st_size == 0:
-            continue
-        m = json.loads(p.read_text())
+    for name, m, a in video_rows(d):
         mib = "-"
         t = d / f"{name}.time"
         if t.is_file():
             kb = t.read_text().split()[0]
             mib = f"{int(kb) / 1024:.0f}"
         gt = m["rig"].get("gt_moving_joints")
-        a = {}
-        ap = d / f"{name}.asset.json"
-        if ap.is_file() and ap.stat().st_size:
-            a = json.loads(ap.read_text().strip().splitlines()[-1])
         parts = m.get("surface", {}).get("parts")
         label = row_label(d, name)
         out.append(f"| {label} | {num(m['psnr_nodes'])} | {num(m['ssim_nodes'], '{:.3f}')} | {num(m['psnr_skinned'])} "
@@ -128,15 +133,7 @@ def readme_table(d: Path) -> list[str]:
            "CD-J2J in % of the diagonal, leaves: the truth's leaf joints with a rig joint within 5 %.", "",
            "| video | node dB | skinned dB | asset dB | joints / moving | CD-J2J | leaves | minutes |",
            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for name in [*ZOO, "cesiumman"]:
-        p = d / f"{name}.json"
-        if not p.is_file() or p.stat().st_size == 0:
-            continue
-        r = json.loads(p.read_text())
-        a = {}
-        ap = d / f"{name}.asset.json"
-        if ap.is_file() and ap.stat().st_size:
-            a = json.loads(ap.read_text().strip().splitlines()[-1])
+    for name, r, a in video_rows(d):
         out.append(f"| {row_label(d, name)} | {num(r['psnr_nodes'], '{:.1f}')} | {num(r['psnr_skinned'], '{:.1f}')} "
                    f"| {num(a.get('psnr_asset'), '{:.1f}')} | {r['joints']} / {num(r['rig'].get('gt_moving_joints'), '{}')} "
                    f"| {num(r.get('cd_j2j_pct'), '{:.1f}')} | {num(r.get('leaf_recall'), '{:.2f}')} | {r['seconds'] / 60:.1f} |")

@@ -91,7 +91,7 @@ pub fn build(positions: &[[f32; 3]], faces: &[[u32; 3]], size: u32) -> Atlas {
         .max(1e-30);
     let mut size = size.max(1);
     loop {
-        let a = pack(&charts, faces, positions.len(), size);
+        let a = pack(&charts, area, faces, positions.len(), size);
         let ideal = size as f32 / area.sqrt();
         if a.density >= 0.5 * ideal || size >= MAX_SIZE {
             return a;
@@ -254,6 +254,14 @@ fn folds(c: &Chart) -> bool {
     false
 }
 
+/// The columns and rows (half-open) of a `w` x `h` grid that triangle `t`'s bounding box
+/// touches, in grid units.
+pub(super) fn cell_range(t: &[[f32; 2]; 3], w: usize, h: usize) -> ([usize; 2], [usize; 2]) {
+    let lo = |k: usize| t[0][k].min(t[1][k]).min(t[2][k]).floor().max(0.0) as usize;
+    let hi = |k: usize, n: usize| (t[0][k].max(t[1][k]).max(t[2][k]).ceil() as usize).min(n);
+    ([lo(0), hi(0, w)], [lo(1), hi(1, h)])
+}
+
 /// Calls `f(x, y)` for every cell of a `w` x `h` grid (origin `lo`, spacing `cell`) whose
 /// centre lies strictly inside triangle `t`.
 fn raster(
@@ -273,10 +281,7 @@ fn raster(
     if area.abs() < 1e-12 {
         return;
     }
-    let x0 = a[0].min(b[0]).min(c[0]).floor().max(0.0) as usize;
-    let x1 = (a[0].max(b[0]).max(c[0]).ceil() as usize).min(w);
-    let y0 = a[1].min(b[1]).min(c[1]).floor().max(0.0) as usize;
-    let y1 = (a[1].max(b[1]).max(c[1]).ceil() as usize).min(h);
+    let ([x0, x1], [y0, y1]) = cell_range(&[a, b, c], w, h);
     for y in y0..y1 {
         for x in x0..x1 {
             let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
@@ -297,16 +302,12 @@ fn raster(
 
 /// Shelf packing at the largest density that fits `size`: charts sorted by height, placed
 /// left to right with the gutter on every side, a new shelf when a row is full.
-fn pack(charts: &[Chart], faces: &[[u32; 3]], vertices: usize, size: u32) -> Atlas {
+/// `area` is the charts' total bounding area in scene units, where the density search starts.
+fn pack(charts: &[Chart], area: f32, faces: &[[u32; 3]], vertices: usize, size: u32) -> Atlas {
     let fits = |density: f32| -> bool { place(charts, density, size).is_some() };
     // Largest density that fits: grow until it fails, then bisect.
-    let total_area: f32 = charts
-        .iter()
-        .map(|c| (c.hi[0] - c.lo[0]) * (c.hi[1] - c.lo[1]))
-        .sum::<f32>()
-        .max(1e-30);
     let mut lo = 0.0f32;
-    let mut hi = (size as f32 * size as f32 / total_area).sqrt();
+    let mut hi = (size as f32 * size as f32 / area).sqrt();
     while fits(hi) && hi < 1e12 {
         lo = hi;
         hi *= 2.0;

@@ -265,10 +265,7 @@ fn covered(t: &[[f32; 2]; 3], size: usize, mut f: impl FnMut(usize, usize, [f32;
     if det.abs() < 1e-12 {
         return;
     }
-    let x0 = a[0].min(b[0]).min(c[0]).floor().max(0.0) as usize;
-    let x1 = (a[0].max(b[0]).max(c[0]).ceil() as usize).min(size);
-    let y0 = a[1].min(b[1]).min(c[1]).floor().max(0.0) as usize;
-    let y1 = (a[1].max(b[1]).max(c[1]).ceil() as usize).min(size);
+    let ([x0, x1], [y0, y1]) = super::atlas::cell_range(t, size, size);
     // Half a texel's diagonal in barycentric terms, per edge.
     let slack = 0.75;
     let edge_len = |p: [f32; 2], q: [f32; 2]| {
