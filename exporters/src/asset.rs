@@ -320,6 +320,43 @@ impl SkinnedAsset {
         skin_points(&self.skin_matrices(clip, t), &rest, &m.influences)
     }
 
+    /// The splats posed at time `t`: centres skinned like the mesh, each splat turned and
+    /// scaled by its heaviest joint's skinning matrix. That is exact for splats bound to
+    /// one joint (riggs' rigid layout) and the usual approximation for blended ones;
+    /// higher SH degrees are not rotated.
+    pub fn posed_splats(&self, clip: &Clip, t: f32) -> Option<Splats> {
+        let s = self.splats.as_ref()?;
+        let skin = self.skin_matrices(clip, t);
+        let parts: Vec<(DVec3, DQuat)> = skin
+            .iter()
+            .map(|m| {
+                let (scale, rot, _) = m.to_scale_rotation_translation();
+                (scale, rot)
+            })
+            .collect();
+        let inf = &s.influences;
+        let heaviest = |i: usize| {
+            (0..inf.k)
+                .max_by(|&a, &b| inf.weights[i * inf.k + a].total_cmp(&inf.weights[i * inf.k + b]))
+                .map_or(0, |slot| inf.joints[i * inf.k + slot] as usize)
+        };
+        let mut out = s.clone();
+        out.positions = skin_points(&skin, &s.positions, inf);
+        for i in 0..s.positions.len() {
+            let Some((scale, rot)) = parts.get(heaviest(i)) else {
+                continue;
+            };
+            let q = (*rot * DQuat::from_array(s.rotations[i].map(f64::from))).normalize();
+            out.rotations[i] = q.as_quat().to_array();
+            out.scales[i] = [
+                (s.scales[i][0] as f64 * scale.x) as f32,
+                (s.scales[i][1] as f64 * scale.y) as f32,
+                (s.scales[i][2] as f64 * scale.z) as f32,
+            ];
+        }
+        Some(out)
+    }
+
     fn world_from_locals(&self, locals: &[DMat4]) -> Vec<DMat4> {
         let mut world: Vec<DMat4> = Vec::with_capacity(locals.len());
         for (j, l) in locals.iter().enumerate() {

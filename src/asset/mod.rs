@@ -19,6 +19,7 @@ pub mod report;
 pub mod texture;
 
 use crate::rig::Rig;
+use crate::scene::{Gaussians, Scales};
 pub use proxy::{Proxy, ProxyError, ProxyOptions};
 use riggs_exporters::{
     Channel, ChannelValues, Clip, Influences, Joint, ProxyMesh, SkinnedAsset, Splats, Trs,
@@ -312,6 +313,37 @@ fn surface_mesh(sf: &crate::rig::Surface, off: usize, name: &str) -> ProxyMesh {
             roughness: 1.0,
             metallic: 0.0,
         }),
+    }
+}
+
+/// The splats of an asset as Gaussians riggs renders: the inverse of the conversion in
+/// `from_rig_with` (log scales, opacity logits, (w, x, y, z) rotations), isotropic when
+/// every splat is.
+pub fn gaussians_of(s: &Splats) -> Gaussians {
+    let iso = s.scales.iter().all(|v| v[0] == v[1] && v[1] == v[2]);
+    let ln = |v: f32| v.max(1e-30).ln();
+    Gaussians {
+        positions: s.positions.clone(),
+        scales: if iso {
+            Scales::Isotropic(s.scales.iter().map(|v| ln(v[0])).collect())
+        } else {
+            Scales::Anisotropic(s.scales.iter().map(|v| v.map(ln)).collect())
+        },
+        rotations: s
+            .rotations
+            .iter()
+            .map(|q| [q[3], q[0], q[1], q[2]])
+            .collect(),
+        opacity_logits: s
+            .opacities
+            .iter()
+            .map(|&o| {
+                let o = o.clamp(1e-6, 1.0 - 1e-6) as f64;
+                (o / (1.0 - o)).ln() as f32
+            })
+            .collect(),
+        sh_degree: s.sh_degree,
+        sh: s.sh.clone(),
     }
 }
 

@@ -82,6 +82,7 @@ fn describe(p: &Path, up: riggs::scene::up::UpChoice) -> anyhow::Result<Value> {
                     json!({"kind": "gltf", "joints": a.joints.len(), "max_depth": skel.max_depth(),
                           "vertices": mesh.map_or(0, |m| m.positions.len()), "triangles": mesh.map_or(0, |m| m.indices.len() / 3),
                           "influences": mesh.map_or(0, |m| m.influences.k), "morph_targets": mesh.map_or(0, |m| m.morph_targets.len()),
+                          "splats": a.splats.as_ref().map_or(0, |s| s.positions.len()),
                           "clips": clips, "notes": g.notes}),
                 )
             }

@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 /// Arguments of `riggs render`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Renders a Gaussian PLY from an orbit camera around the Gaussians' centre.\n\nExamples:\n  riggs render scene.ply --out img.png\n  riggs render scene.ply --azimuth 45 --elevation 30 --size 800 --out img.png\n  riggs render scene.ply --turntable 8 --out turn.png   (writes turn_000.png ... turn_007.png)"
+    after_help = "Renders a Gaussian PLY, or the splats of an exported GLB posed at --time, from an orbit camera around the Gaussians' centre (or from --eye towards --target).\n\nExamples:\n  riggs render scene.ply --out img.png\n  riggs render scene.ply --azimuth 45 --elevation 30 --size 800 --out img.png\n  riggs render scene.ply --turntable 8 --out turn.png   (writes turn_000.png ... turn_007.png)\n  riggs render out/asset.glb --time 0.5 --out pose.png\n  riggs render out/asset.glb --eye 0,1,3 --target 0,0.5,0 --fov 45 --out view.png"
 )]
 pub struct Args {
-    /// A 3DGS Gaussian PLY.
+    /// A 3DGS Gaussian PLY, or a GLB/glTF whose KHR_gaussian_splatting splats follow its skin.
     pub input: PathBuf,
     /// Output PNG (with --turntable, the frame number is added before the extension).
     #[arg(long)]
@@ -39,6 +39,62 @@ pub struct Args {
     /// Render N views evenly spaced in azimuth, starting at --azimuth.
     #[arg(long)]
     pub turntable: Option<u32>,
+    /// Camera position x,y,z (with --target; replaces the orbit camera).
+    #[arg(long, value_parser = parse_xyz, requires = "target", conflicts_with = "turntable")]
+    pub eye: Option<[f32; 3]>,
+    /// The point the camera looks at, x,y,z (with --eye; +Y stays up).
+    #[arg(long, value_parser = parse_xyz, requires = "eye")]
+    pub target: Option<[f32; 3]>,
+    /// GLB/glTF input: seconds into the clip at which the splats are posed.
+    #[arg(long, default_value_t = 0.0)]
+    pub time: f32,
+    /// GLB/glTF input: the clip, by name or index (default: the first).
+    #[arg(long)]
+    pub clip: Option<String>,
+}
+
+fn parse_xyz(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>().map_err(|e| format!("{t:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("{s:?}: want three finite numbers like 0,1,3")),
+    }
+}
+
+/// The Gaussians to draw: a PLY as it is, a glTF's splats posed at `time` of `clip`.
+fn load(a: &Args) -> anyhow::Result<riggs::scene::Gaussians> {
+    let ext = a
+        .input
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if !matches!(ext.as_deref(), Some("glb" | "gltf")) {
+        return Ok(riggs::io::gaussian_ply::read(&a.input)?);
+    }
+    anyhow::ensure!(
+        a.time.is_finite(),
+        "--time {} must be finite seconds",
+        a.time
+    );
+    let read = riggs::io::gltf::read(&a.input)?;
+    let asset = &read.asset;
+    let clip = riggs::io::gltf::pick_clip(asset, a.clip.as_deref())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
+    let splats = asset.posed_splats(clip, a.time).ok_or_else(|| {
+        anyhow::anyhow!(
+            "{}: holds no KHR_gaussian_splatting splats that follow its skin: nothing to render{}",
+            a.input.display(),
+            if read.notes.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", read.notes.join("; "))
+            }
+        )
+    })?;
+    Ok(riggs::asset::gaussians_of(&splats))
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
@@ -96,7 +152,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.azimuth,
         a.elevation
     );
-    let g = riggs::io::gaussian_ply::read(&a.input)?;
+    let g = load(&a)?;
     g.validate()
         .with_context(|| format!("{}", a.input.display()))?;
     anyhow::ensure!(
@@ -116,14 +172,22 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for i in 0..views {
         let az = (a.azimuth + 360.0 * i as f32 / views as f32).to_radians();
         let el = a.elevation.to_radians();
-        let eye = centre + dist * Vec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos());
-        // Straight up or down: any horizontal up vector works.
-        let up = if el.cos().abs() < 1e-4 {
+        let (eye, target) = match (a.eye, a.target) {
+            (Some(e), Some(t)) => (Vec3::from(e), Vec3::from(t)),
+            _ => (
+                centre + dist * Vec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos()),
+                centre,
+            ),
+        };
+        let dir = (target - eye).normalize_or_zero();
+        anyhow::ensure!(dir != Vec3::ZERO, "--eye and --target are the same point");
+        // Looking straight up or down: any horizontal up vector works.
+        let up = if dir.y.abs() > 1.0 - 1e-8 {
             Vec3::Z
         } else {
             Vec3::Y
         };
-        let cam = Camera::look_at(a.size, a.size, fov, eye, centre, up);
+        let cam = Camera::look_at(a.size, a.size, fov, eye, target, up);
         let out = render::forward(&params, &cam, a.background)?;
         let path = if a.turntable.is_some() {
             numbered(&a.out, i)

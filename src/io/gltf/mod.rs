@@ -7,11 +7,13 @@
 //! STEP and CUBICSPLINE channels are resampled to LINEAR keys.
 //!
 //! This file reads the file and its buffers; `reader` turns the document into the asset,
-//! `sample` samples a clip into frames and ground truth, `indices` checks the JSON's indices.
+//! `sample` samples a clip into frames and ground truth, `indices` checks the JSON's indices,
+//! `splats` brings `KHR_gaussian_splatting` primitives into the asset's bind pose.
 
 mod indices;
 mod reader;
 mod sample;
+mod splats;
 #[cfg(test)]
 mod tests;
 
@@ -62,7 +64,7 @@ pub fn read(path: &Path) -> Result<GltfAsset, IoError> {
 
 /// Parses and validates the document. `KHR_gaussian_splatting:*` attributes are not
 /// glTF semantics the validating parser knows, so they are renamed to the `_`-prefixed
-/// custom form first; riggs reads skinned triangles and skips the splat primitives.
+/// custom form first (the `splats` reader looks them up by that name).
 fn parse_document(path: &Path, bytes: &[u8]) -> Result<gltf::Gltf, IoError> {
     let doc_err = |e: String| IoError::format(path, "document", e);
     let (json, blob) = if bytes.starts_with(b"glTF") {

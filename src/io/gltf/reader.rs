@@ -38,12 +38,12 @@ pub(super) struct Reader<'a> {
 }
 
 impl<'a> Reader<'a> {
-    fn err(&self, place: impl Into<String>, problem: impl Into<String>) -> IoError {
+    pub(super) fn err(&self, place: impl Into<String>, problem: impl Into<String>) -> IoError {
         IoError::format(self.path, place, problem)
     }
 
     /// Checks that an accessor's bytes lie inside its buffer before anything reads it.
-    fn check_accessor(&self, a: &gltf::Accessor, place: &str) -> Result<usize, IoError> {
+    pub(super) fn check_accessor(&self, a: &gltf::Accessor, place: &str) -> Result<usize, IoError> {
         let count = a.count();
         if count == 0 {
             return Err(self.err(place, format!("accessor {} is empty", a.index())));
@@ -84,7 +84,7 @@ impl<'a> Reader<'a> {
 
     /// Checks an accessor's element shape and component type against what the spec allows
     /// for its use (the `gltf` crate's readers assume them and panic otherwise).
-    fn check_kind(
+    pub(super) fn check_kind(
         &self,
         a: &gltf::Accessor,
         place: &str,
@@ -284,6 +284,15 @@ impl<'a> Reader<'a> {
         }
 
         let mesh = self.read_meshes(skin.index(), &asset_of_skin, skin_nodes.len())?;
+        let joint_of_node = |n: usize| skin_nodes.iter().position(|&x| x == n).map(asset_of_skin);
+        let splats = self.read_splats(&super::splats::SkinContext {
+            skin: skin.index(),
+            node_parent: &node_parent,
+            joint_of_node: &joint_of_node,
+            asset_of_skin: &asset_of_skin,
+            n_skin: skin_nodes.len(),
+            inverse_binds: &inverse_binds,
+        })?;
         let mut asset = SkinnedAsset {
             name: self
                 .path
@@ -292,10 +301,9 @@ impl<'a> Reader<'a> {
             joints,
             inverse_binds,
             mesh: Some(mesh),
-            splats: None,
+            splats,
             clips: Vec::new(),
         };
-        let joint_of_node = |n: usize| skin_nodes.iter().position(|&x| x == n).map(asset_of_skin);
         for anim in self.doc.animations() {
             let clip = self.read_clip(
                 &anim,
@@ -856,7 +864,7 @@ fn to_linear<T: Clone>(
     }
 }
 
-fn trs_of(node: &gltf::Node) -> DMat4 {
+pub(super) fn trs_of(node: &gltf::Node) -> DMat4 {
     let (t, r, s) = node.transform().decomposed();
     Trs {
         translation: t,

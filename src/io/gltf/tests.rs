@@ -300,3 +300,222 @@ fn appearance_reads_back_as_written() {
         ("skin", 4, 0.75)
     );
 }
+
+/// A two-joint arm (the second joint turning about Z and the root sliding) with splats of
+/// SH degree 1 bound to one joint or blended between both.
+fn splat_arm(blended: bool) -> riggs_exporters::SkinnedAsset {
+    use riggs_exporters::{Channel, ChannelValues, Clip, Influences, Joint, Splats, Trs};
+    let n = 10;
+    let joints = vec![
+        Joint {
+            name: "root".into(),
+            parent: None,
+            rest: Trs::default(),
+        },
+        Joint {
+            name: "elbow".into(),
+            parent: Some(0),
+            // A turned rest pose, so the file's joint-local splats are turned too.
+            rest: Trs {
+                translation: [0.0, 1.0, 0.0],
+                rotation: [0.24740396, 0.0, 0.0, 0.968_912_4],
+                scale: [1.0; 3],
+            },
+        },
+    ];
+    let times: Vec<f32> = (0..5).map(|i| i as f32 * 0.25).collect();
+    let turn = times
+        .iter()
+        .map(|t| {
+            let (h, x) = (0.6 * t, 0.24740396f32);
+            let q = glam::Quat::from_xyzw(x, 0.0, 0.0, (1.0 - x * x).sqrt())
+                * glam::Quat::from_xyzw(0.0, 0.0, h.sin(), h.cos());
+            q.to_array()
+        })
+        .collect();
+    let mut a = riggs_exporters::SkinnedAsset {
+        name: "arm".into(),
+        joints,
+        inverse_binds: Vec::new(),
+        mesh: Some(riggs_exporters::ProxyMesh {
+            positions: vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 2.0, 0.0]],
+            indices: vec![0, 1, 2],
+            influences: Influences {
+                k: 1,
+                joints: vec![0, 0, 1],
+                weights: vec![1.0; 3],
+            },
+            ..Default::default()
+        }),
+        splats: Some(Splats {
+            positions: (0..n).map(|i| [0.05, 0.2 * i as f32, -0.1]).collect(),
+            rotations: vec![[0.0, 0.38268343, 0.0, 0.9238795]; n],
+            scales: vec![[0.05, 0.1, 0.02]; n],
+            opacities: (0..n).map(|i| 0.1 + 0.08 * i as f32).collect(),
+            sh_degree: 1,
+            sh: (0..n * 4)
+                .map(|i| [0.1 * (i % 4) as f32, 0.5, -0.3])
+                .collect(),
+            influences: Influences {
+                k: 2,
+                joints: (0..n)
+                    .flat_map(|i| if i < n / 2 { [0, 1] } else { [1, 0] })
+                    .collect(),
+                weights: (0..n)
+                    .flat_map(|_| if blended { [0.7, 0.3] } else { [1.0, 0.0] })
+                    .collect(),
+            },
+        }),
+        clips: vec![Clip {
+            name: "bend".into(),
+            channels: vec![
+                Channel {
+                    joint: 1,
+                    times: times.clone(),
+                    values: ChannelValues::Rotation(turn),
+                },
+                Channel {
+                    joint: 0,
+                    times: times.clone(),
+                    values: ChannelValues::Translation(
+                        times.iter().map(|t| [0.4 * t, 0.0, 0.0]).collect(),
+                    ),
+                },
+            ],
+            morph_weights: None,
+        }],
+    };
+    a.inverse_binds = a.inverse_binds_from_rest();
+    a
+}
+
+#[test]
+fn splats_read_back_and_pose_as_written_in_both_layouts() {
+    use riggs_exporters::{ExportOptions, SplatLayout};
+    for (layout, blended) in [
+        (SplatLayout::Rigid, true),
+        (SplatLayout::Skinned, true),
+        (SplatLayout::Skinned, false),
+    ] {
+        let a = splat_arm(blended);
+        let opts = ExportOptions {
+            splats: layout,
+            ..Default::default()
+        };
+        let want = riggs_exporters::as_written(&a, &opts);
+        let p = std::env::temp_dir().join(format!(
+            "riggs-gltf-splats-{}-{layout:?}-{blended}.glb",
+            std::process::id()
+        ));
+        std::fs::write(&p, riggs_exporters::write_glb(&a, &opts).unwrap()).unwrap();
+        let back = read(&p).unwrap();
+        std::fs::remove_file(&p).unwrap();
+        let s = back.asset.splats.as_ref().expect("the splats read back");
+        assert_eq!((s.positions.len(), s.sh_degree), (10, 1), "{layout:?}");
+        for t in [0.0, 0.37, 1.0] {
+            let got = back.asset.posed_splats(&back.asset.clips[0], t).unwrap();
+            let exp = want.posed_splats(&want.clips[0], t).unwrap();
+            // Rigid splats are grouped by joint in the file: match them by opacity.
+            for (i, o) in exp.opacities.iter().enumerate() {
+                let j = got
+                    .opacities
+                    .iter()
+                    .position(|x| (x - o).abs() < 1e-6)
+                    .unwrap();
+                let close = |a: &[f32], b: &[f32], what: &str| {
+                    let d = a
+                        .iter()
+                        .zip(b)
+                        .map(|(x, y)| (x - y).abs())
+                        .fold(0.0, f32::max);
+                    assert!(
+                        d < 1e-5,
+                        "{layout:?} t={t} splat {i} {what}: {a:?} vs {b:?}"
+                    );
+                };
+                close(&got.positions[j], &exp.positions[i], "position");
+                close(&got.scales[j], &exp.scales[i], "scale");
+                let (q, r) = (got.rotations[j], exp.rotations[i]);
+                let dot: f32 = q.iter().zip(&r).map(|(x, y)| x * y).sum();
+                assert!(
+                    dot.abs() > 1.0 - 1e-5,
+                    "{layout:?} t={t} splat {i}: {q:?} vs {r:?}"
+                );
+                close(
+                    got.sh[j * 4..j * 4 + 4].as_flattened(),
+                    exp.sh[i * 4..i * 4 + 4].as_flattened(),
+                    "sh",
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn splats_under_a_scaled_root_and_without_a_joint() {
+    use riggs_exporters::ExportOptions;
+    // A 2x root scale is folded into the root joint, so the splats pose at twice the size.
+    let a = splat_arm(false);
+    let opts = ExportOptions {
+        scale: 2.0,
+        ..Default::default()
+    };
+    let want = riggs_exporters::as_written(&a, &ExportOptions::default());
+    let p = std::env::temp_dir().join(format!("riggs-gltf-splats-x2-{}.glb", std::process::id()));
+    std::fs::write(&p, riggs_exporters::write_glb(&a, &opts).unwrap()).unwrap();
+    let back = read(&p).unwrap();
+    let got = back.asset.posed_splats(&back.asset.clips[0], 0.5).unwrap();
+    let exp = want.posed_splats(&want.clips[0], 0.5).unwrap();
+    let mut got_p: Vec<[f32; 3]> = got.positions.clone();
+    let mut exp_p: Vec<[f32; 3]> = exp.positions.iter().map(|p| p.map(|v| 2.0 * v)).collect();
+    for v in [&mut got_p, &mut exp_p] {
+        v.sort_by(|a, b| a[1].total_cmp(&b[1]));
+    }
+    for (g, e) in got_p.iter().zip(&exp_p) {
+        assert!((0..3).all(|k| (g[k] - e[k]).abs() < 1e-5), "{g:?} vs {e:?}");
+    }
+    assert!((got.scales[0][0] - 0.1).abs() < 1e-6, "{:?}", got.scales[0]);
+    // The same splat meshes on a node outside the joint tree follow no joint: skipped, noted.
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::remove_file(&p).unwrap();
+    let glb = gltf::binary::Glb::from_slice(&bytes).unwrap();
+    let mut doc: serde_json::Value = serde_json::from_slice(&glb.json).unwrap();
+    let splat_nodes: Vec<usize> = (0..doc["nodes"].as_array().unwrap().len())
+        .filter(|&i| {
+            doc["nodes"][i]["name"]
+                .as_str()
+                .unwrap_or("")
+                .ends_with("_splats")
+        })
+        .collect();
+    for n in doc["nodes"].as_array_mut().unwrap() {
+        if let Some(c) = n.get_mut("children").and_then(|c| c.as_array_mut()) {
+            c.retain(|x| !splat_nodes.contains(&(x.as_u64().unwrap() as usize)));
+        }
+    }
+    doc["scenes"][0]["nodes"]
+        .as_array_mut()
+        .unwrap()
+        .extend(splat_nodes.iter().map(|&i| serde_json::json!(i)));
+    let json = serde_json::to_vec(&doc).unwrap();
+    let patched = gltf::binary::Glb {
+        header: glb.header,
+        json: json.into(),
+        bin: glb.bin,
+    }
+    .to_vec()
+    .unwrap();
+    let q = std::env::temp_dir().join(format!(
+        "riggs-gltf-splats-loose-{}.glb",
+        std::process::id()
+    ));
+    std::fs::write(&q, patched).unwrap();
+    let loose = read(&q).unwrap();
+    std::fs::remove_file(&q).unwrap();
+    assert!(loose.asset.splats.is_none());
+    assert!(
+        loose.notes.iter().any(|n| n.contains("follow no joint")),
+        "{:?}",
+        loose.notes
+    );
+}
