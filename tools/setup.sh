@@ -6,6 +6,7 @@
 #   - Mesa's lavapipe Vulkan driver (Debian mesa-vulkan-drivers) for the renderer's wgpu tests.
 #   - cargo-fuzz (crates.io) and the nightly toolchain for the fuzz smoke run (tools/fuzz.sh).
 #   - Godot 3.2's headless build (Debian godot3-server): its importer and runtime check the GLBs.
+#   - Chromium (Debian chromium): Babylon.js draws the exported splats in a real browser.
 # Only package registries are used (PyPI, npm, Debian). A stamp file holding a hash of the pin
 # files makes a re-run a fast no-op; change a pin and the next run reinstalls.
 set -euo pipefail
@@ -31,11 +32,12 @@ wanted_stamp() {
 up_to_date() {
   [[ -f "$STAMP" && "$(cat "$STAMP")" == "$(wanted_stamp)" ]] \
     && [[ -x "$VENV/bin/python" && -f tools/node_modules/.package-lock.json ]] \
-    && lavapipe_present && command -v godot3-server >/dev/null && command -v cargo-fuzz >/dev/null
+    && lavapipe_present && command -v godot3-server >/dev/null && command -v cargo-fuzz >/dev/null \
+    && command -v chromium >/dev/null
 }
 
 if up_to_date; then
-  say "up to date (.venv, tools/node_modules, lavapipe, godot3-server, cargo-fuzz)"
+  say "up to date (.venv, tools/node_modules, lavapipe, godot3-server, chromium, cargo-fuzz)"
   exit 0
 fi
 
@@ -76,6 +78,13 @@ if ! command -v godot3-server >/dev/null; then
   say "installing Godot 3.2 headless (godot3-server)"
   apt_install godot3-server
   command -v godot3-server >/dev/null || die "godot3-server installed but not on PATH"
+fi
+
+# Headless Chromium (software WebGL) runs Babylon.js' splat renderer in tests/python/test_engines.py.
+if ! command -v chromium >/dev/null; then
+  say "installing Chromium (chromium)"
+  apt_install chromium
+  command -v chromium >/dev/null || die "chromium installed but not on PATH"
 fi
 
 # The fuzz smoke run (tools/fuzz.sh) needs the nightly toolchain and cargo-fuzz.

@@ -186,11 +186,9 @@ pub fn export(
     let texture_written = written(&texture_path, texture.map(|m| m.base_color_png.as_slice()))?;
     let usd_written = written(&targets.usd, usd.as_ref().map(|u| u.as_bytes()))?;
     if let (Some(png), Some(path)) = (&targets.preview, &targets.glb) {
-        preview_file(path, &p.asset, opts, png, targets.preview_width).map_err(|source| {
-            ExportError::Preview {
-                path: png.clone(),
-                source,
-            }
+        preview_file(path, png, targets.preview_width).map_err(|source| ExportError::Preview {
+            path: png.clone(),
+            source,
         })?;
     }
     let mut summary = summarise(input, name, &p, settings, glb_written, usd_written, targets);

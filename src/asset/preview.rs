@@ -24,42 +24,17 @@ pub enum PreviewError {
     /// Reading the asset or writing the picture failed.
     #[error(transparent)]
     Io(#[from] crate::io::IoError),
-    /// The mesh-only copy could not be written.
-    #[error(transparent)]
-    Check(#[from] riggs_exporters::CheckError),
 }
 
 /// Re-reads the written `glb` (so the picture shows what a user gets) and saves its preview
-/// at its first clip's start and middle to `png`, each panel `width` x 3/4 `width`. riggs'
-/// glTF reader refuses KHR_gaussian_splatting attribute names, so for a file with splats
-/// the same asset is written once more without them (same writer, same mesh, skin and
-/// clip) to a temporary GLB beside `png`, and that file is read instead.
+/// at its first clip's start and its most different pose to `png`, each panel `width` x 3/4
+/// `width`.
 pub fn preview_file(
     glb: &std::path::Path,
-    asset: &SkinnedAsset,
-    opts: &riggs_exporters::ExportOptions,
     png: &std::path::Path,
     width: u32,
 ) -> Result<(), PreviewError> {
-    let back = match crate::io::gltf::read(glb) {
-        Ok(b) => b,
-        Err(e) if asset.splats.is_none() || opts.splats == riggs_exporters::SplatLayout::None => {
-            return Err(e.into())
-        }
-        Err(_) => {
-            let plain = riggs_exporters::ExportOptions {
-                splats: riggs_exporters::SplatLayout::None,
-                ..*opts
-            };
-            let bytes = riggs_exporters::write_glb(asset, &plain)?;
-            let tmp = png.with_extension("mesh-only.glb");
-            crate::io::write_atomic(&tmp, &bytes)?;
-            let back = crate::io::gltf::read(&tmp);
-            // Best effort: a leftover temporary file is harmless, the error that matters is the read.
-            let _ = std::fs::remove_file(&tmp);
-            back?
-        }
-    };
+    let back = crate::io::gltf::read(glb)?;
     let img = render_preview(
         &back.asset,
         preview_times(&back.asset),

@@ -40,10 +40,10 @@ pub struct Args {
     #[arg(long)]
     pub turntable: Option<u32>,
     /// Camera position x,y,z (with --target; replaces the orbit camera).
-    #[arg(long, value_parser = parse_xyz, requires = "target", conflicts_with = "turntable")]
+    #[arg(long, value_parser = parse_xyz, requires = "target", conflicts_with = "turntable", allow_hyphen_values = true)]
     pub eye: Option<[f32; 3]>,
     /// The point the camera looks at, x,y,z (with --eye; +Y stays up).
-    #[arg(long, value_parser = parse_xyz, requires = "eye")]
+    #[arg(long, value_parser = parse_xyz, requires = "eye", allow_hyphen_values = true)]
     pub target: Option<[f32; 3]>,
     /// GLB/glTF input: seconds into the clip at which the splats are posed.
     #[arg(long, default_value_t = 0.0)]
@@ -81,8 +81,14 @@ fn load(a: &Args) -> anyhow::Result<riggs::scene::Gaussians> {
     );
     let read = riggs::io::gltf::read(&a.input)?;
     let asset = &read.asset;
-    let clip = riggs::io::gltf::pick_clip(asset, a.clip.as_deref())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
+    // A file without clips still draws, in its rest pose.
+    let rest = riggs_exporters::Clip::default();
+    let clip = if asset.clips.is_empty() && a.clip.is_none() {
+        &rest
+    } else {
+        riggs::io::gltf::pick_clip(asset, a.clip.as_deref())
+            .map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?
+    };
     let splats = asset.posed_splats(clip, a.time).ok_or_else(|| {
         anyhow::anyhow!(
             "{}: holds no KHR_gaussian_splatting splats that follow its skin: nothing to render{}",

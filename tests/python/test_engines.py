@@ -4,11 +4,13 @@ godot3-server: its editor imports the GLB headless, its runtime plays the clip) 
 skeleton, clip length and bone poses. Imported at 240 fps without Godot's track optimizer the
 poses agree to 1e-4 of the diagonal; with Godot's default import (15 fps, lossy optimizer) they
 drift between keys by a few percent, which is why the README tells Godot users to change it.
+Babylon.js in headless Chromium draws the splats as `riggs render` does, posed by the clip.
 Assets: a zoo creature and the CesiumMan video from `riggs run`, and a sliding robot arm."""
 
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -135,3 +137,66 @@ def node_rest(doc) -> tuple[dict, dict]:
     parent_of = {names[i]: names.get(parent.get(i)) for i in joints}
     rest_of = {names[i]: world(i)[:3, 3] for i in joints}
     return parent_of, rest_of
+
+
+@pytest.fixture(params=["zoo", "cesium"])
+def splat_run(request):
+    """(dataset, run folder) of a `riggs run` whose asset carries rigid-layout splats."""
+    if request.param == "zoo":
+        data, out, _ = request.getfixturevalue("jumping_jack_run")
+        return data, out
+    out, _ = request.getfixturevalue("cesium_quick_run")
+    return request.getfixturevalue("shared") / "data" / "video" / "cesiumman", out
+
+
+def test_chromium_babylon_draws_the_splats_as_riggs_does(splat_run, tmp_path):
+    """Babylon.js in headless Chromium (its KHR_gaussian_splatting loader and splat renderer,
+    software WebGL) against `riggs render` of the same GLB, from a test camera at two test
+    times: each pair matches (PSNR >= 30 dB) and the two times differ, so the splats move
+    with their joints in the viewer too."""
+    from PIL import Image
+
+    data, run = splat_run
+    metrics = json.loads((run / "metrics.json").read_text())
+    split = "test" if (data / "transforms_test.json").is_file() else "val"
+    tf = json.loads((data / f"transforms_{split}.json").read_text())
+    rot = np.asarray(metrics["up"]["rotation_rows"], dtype=np.float64)
+    duration = metrics["duration_seconds"]
+    bg = ",".join(str(c) for c in metrics.get("background", [1.0, 1.0, 1.0]))
+    frames = sorted(tf["frames"], key=lambda f: f.get("time", 0.0))
+    # The earliest and the latest test frame: poses far apart.
+    picks = [frames[0], frames[-1]]
+    c2w = np.asarray(picks[0]["transform_matrix"], dtype=np.float64)
+    eye = rot @ c2w[:3, 3]
+    look = -(rot @ c2w[:3, :3])[:, 2]
+    target = eye + look * np.linalg.norm(eye)
+    xyz = lambda v: ",".join(f"{x:.6f}" for x in v)  # noqa: E731
+    fov = float(tf["camera_angle_x"])
+    size = "256"
+    glb = run / "asset.glb"
+    ours, theirs = [], []
+    for k, fr in enumerate(picks):
+        t = fr.get("time", 0.0) * duration
+        r_png, b_png = tmp_path / f"riggs_{k}.png", tmp_path / f"babylon_{k}.png"
+        run_riggs("render", glb, "--out", r_png, "--size", size, f"--eye={xyz(eye)}", f"--target={xyz(target)}",
+                  "--fov", repr(math.degrees(fov)), "--time", repr(t), "--background", bg)
+        proc = subprocess.run([sys.executable, str(TOOLS_DIR / "babylon_splats.py"), str(glb), "--out", str(b_png),
+                               "--size", size, f"--eye={xyz(eye)}", f"--target={xyz(target)}", "--fov", repr(fov),
+                               "--time", repr(t), "--bg", bg], capture_output=True, text=True, timeout=400)
+        if proc.returncode != 0:
+            pytest.fail(f"babylon_splats.py failed on {glb}:\n{proc.stderr[-3000:]}")
+        info = json.loads(proc.stdout)
+        assert info["meshes"] >= 1 and info["splats"] >= metrics["export"]["splats"], info
+        load = lambda p: np.asarray(Image.open(p).convert("RGB"), dtype=np.float64) / 255.0  # noqa: E731
+        ours.append(load(r_png))
+        theirs.append(load(b_png))
+    psnr = lambda a, b: float(-10.0 * np.log10(max(((a - b) ** 2).mean(), 1e-12)))  # noqa: E731
+    matched = [psnr(o, b) for o, b in zip(ours, theirs)]
+    moved = psnr(theirs[0], theirs[1])
+    crossed = psnr(ours[0], theirs[1])
+    print(f"{data.name}: Babylon vs riggs {matched} dB at {size} px; Babylon t0 vs t1 {moved:.2f}, "
+          f"riggs t0 vs Babylon t1 {crossed:.2f}")
+    assert min(matched) >= 30.0, f"Babylon vs riggs at the two times: {matched} dB"
+    assert moved < min(matched) - 3.0 and crossed < min(matched) - 3.0, (
+        f"the splats barely move between the times: Babylon t0 vs t1 {moved:.1f} dB, "
+        f"riggs t0 vs Babylon t1 {crossed:.1f} dB, matched {matched}")
