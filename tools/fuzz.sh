@@ -15,7 +15,7 @@
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
-TARGETS="gltf gaussian_ply mesh_ply obj bvh dnerf ground_truth rig_folder frame_image"
+TARGETS="gltf gaussian_ply mesh_ply obj bvh dnerf nerfstudio ground_truth rig_folder frame_image"
 [[ $# -eq 2 ]] || { echo "usage: tools/fuzz.sh TARGET|all SECONDS (targets: $TARGETS)" >&2; exit 2; }
 WHICH=$1 SECONDS_EACH=$2
 [[ $WHICH == all ]] && WHICH=$TARGETS
@@ -58,6 +58,9 @@ seed() { # seed TARGET: fill fuzz/corpus/TARGET when it is empty
       [[ -f "$SHARED/bvh/walk.bvh" ]] && head -c 200000 "$SHARED/bvh/walk.bvh" > "$c/walk.bvh"
       printf 'HIERARCHY\nROOT hip\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n JOINT knee\n {\n  OFFSET 0 -1 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 -1 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.033\n0 0 0 0 0 0 10 0 0\n0 0 0 5 0 0 20 0 0\n' > "$c/tiny.bvh" ;;
     dnerf) "$py" tools/fuzz_pack.py "$SEEDS/data" "$c/tiny-dataset" --max-bytes 65536 ;;
+    nerfstudio)
+      printf '{"fl_x": 4, "fl_y": 4.5, "cx": 2, "cy": 2, "w": 4, "h": 4, "camera_model": "OPENCV", "k1": 0.1, "p2": 0.01, "fps": 24,\n "frames": [{"file_path": "images/a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]},\n  {"file_path": "images/a.png", "mask_path": "masks/a.png", "transform_matrix": [[0,0,1,3],[0,1,0,0],[-1,0,0,0],[0,0,0,1]]}]}\n' > "$c/opencv.json"
+      printf '{"fl_x": 4, "camera_model": "OPENCV_FISHEYE", "k1": 0.05, "k4": 0.001, "train_filenames": ["images/a.png"], "test_filenames": ["./images/a.png"],\n "frames": [{"file_path": "images/a.png", "time": 0, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]}, {"file_path": "images/a.png", "time": 1, "mask_path": "masks/b.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]}]}\n' > "$c/fisheye.json" ;;
     ground_truth) "$py" tools/fuzz_pack.py "$SEEDS/data/gt" "$c/tiny-gt" ;;
     rig_folder) "$py" tools/fuzz_pack.py "$SEEDS/run/rig" "$c/tiny-rig" --max-bytes 65536 ;;
     frame_image) cp "$SEEDS/data/train/r_000.png" "$c/" ;;
@@ -67,7 +70,7 @@ seed() { # seed TARGET: fill fuzz/corpus/TARGET when it is empty
 dict_of() { # the dictionary flag of TARGET, relative to fuzz/
   case $1 in
     gltf) echo "-dict=dicts/gltf.dict" ;;
-    dnerf | ground_truth | rig_folder) echo "-dict=dicts/json.dict" ;;
+    dnerf | nerfstudio | ground_truth | rig_folder) echo "-dict=dicts/json.dict" ;;
   esac
 }
 

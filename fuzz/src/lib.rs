@@ -129,7 +129,33 @@ pub fn dnerf(data: &[u8]) -> Result<(), String> {
     use riggs::pipeline::{load, Preset, ReconConfig};
     let d = folder(data);
     let cfg = ReconConfig::preset(Preset::Quick);
-    outcome(load(&d, &cfg, Default::default(), None))
+    outcome(load(&d, &cfg, &Default::default(), None))
+}
+
+/// A nerfstudio `transforms.json` (the bytes) beside one 4x4 RGB frame `images/a.png`, its
+/// mask `masks/a.png` and a second mask `masks/b.png`, loaded as `riggs run` loads a dataset.
+pub fn nerfstudio(data: &[u8]) -> Result<(), String> {
+    use riggs::pipeline::{load, Preset, ReconConfig};
+    let d = scratch();
+    for sub in ["images", "masks"] {
+        std::fs::create_dir_all(d.join(sub)).expect("the temporary folder is writable");
+    }
+    let save = |img: image::DynamicImage, rel: &str| {
+        img.save(d.join(rel))
+            .expect("the temporary folder is writable")
+    };
+    save(
+        image::RgbImage::from_pixel(4, 4, image::Rgb([200, 40, 40])).into(),
+        "images/a.png",
+    );
+    save(
+        image::GrayImage::from_fn(4, 4, |x, _| image::Luma([if x < 2 { 255 } else { 0 }])).into(),
+        "masks/a.png",
+    );
+    save(image::GrayImage::new(3, 3).into(), "masks/b.png");
+    std::fs::write(d.join("transforms.json"), data).expect("the temporary folder is writable");
+    let cfg = ReconConfig::preset(Preset::Quick);
+    outcome(load(&d, &cfg, &Default::default(), None))
 }
 
 /// A ground-truth folder (`riggs rig GT`, `riggs eval --gt GT`).
@@ -156,6 +182,7 @@ pub const TARGETS: &[(&str, fn(&[u8]) -> Result<(), String>)] = &[
     ("obj", obj),
     ("bvh", bvh),
     ("dnerf", dnerf),
+    ("nerfstudio", nerfstudio),
     ("ground_truth", ground_truth),
     ("rig_folder", rig_folder),
     ("frame_image", frame_image),

@@ -23,8 +23,9 @@ pub struct Args {
 /// The reconstruction options `riggs reconstruct` and `riggs run` share.
 #[derive(clap::Args, Clone)]
 pub struct Common {
-    /// D-NeRF dataset folder (transforms_train.json, ...; RGBA frames); a `gt/` folder beside the
-    /// frames (as `riggs synth` writes) adds metrics against ground truth.
+    /// Dataset folder: D-NeRF (transforms_train.json, ...) or nerfstudio (transforms.json),
+    /// frames with the object's mask (see --masks); a `gt/` folder beside the frames (as
+    /// `riggs synth` writes) adds metrics against ground truth.
     pub dataset: PathBuf,
     /// Output folder.
     #[arg(long)]
@@ -56,6 +57,23 @@ pub struct Common {
     /// degrees); x, y, z, -x, -y or -z force one. Everything riggs writes is +Y up (glTF's).
     #[arg(long, default_value = "auto", allow_hyphen_values = true)]
     pub up: UpChoice,
+    /// Folder of object masks with the frames' file names (PNG; white or any non-zero value is
+    /// the object), for frames without alpha. Default: DATASET/masks when it exists; a
+    /// nerfstudio frame's own mask_path comes first.
+    #[arg(long)]
+    pub masks: Option<PathBuf>,
+    /// The masks mark what to ignore, black on the object (nerfstudio's meaning of
+    /// mask_path), not riggs' white object on black.
+    #[arg(long)]
+    pub invert_masks: bool,
+    /// A studio backdrop colour, for frames with neither alpha nor a mask: green, blue or
+    /// R,G,B (0..1 or 0..255); pixels within 0.25 of it are background.
+    #[arg(long, value_parser = riggs::io::masks::ChromaKey::parse, allow_hyphen_values = true)]
+    pub key: Option<riggs::io::masks::ChromaKey>,
+    /// Frame rate of a capture whose frames carry no time (the clip length is their count
+    /// over it). Default: the transforms.json's own `fps`, else --duration's rule.
+    #[arg(long)]
+    pub fps: Option<f64>,
     /// ARAP weight on the nodes, decaying over the whole run instead of the first quarter.
     #[arg(long, help_heading = "Advanced")]
     pub arap: Option<f32>,
@@ -80,6 +98,12 @@ impl Common {
         });
         c.up = self.up;
         c.duration = self.duration;
+        c.masks = riggs::io::masks::MaskOptions {
+            dir: self.masks.clone(),
+            key: self.key,
+            invert: self.invert_masks,
+        };
+        c.fps = self.fps;
         let r = &mut c.recon;
         if let Some(n) = self.iterations {
             r.train.iterations = n;
@@ -107,7 +131,12 @@ pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
     let mut cfg = a.common.config();
     cfg.recon.checkpoint_every = a.checkpoint_every;
     let progress = ui.sink();
-    let data = pipeline::load(&a.common.dataset, &cfg.recon, cfg.up, cfg.duration)?;
+    let data = pipeline::load(
+        &a.common.dataset,
+        &cfg.recon,
+        &cfg.dataset_options(),
+        cfg.duration,
+    )?;
     progress(riggs::progress::Event::Note(format!(
         "up axis: {}",
         data.world.describe()

@@ -52,6 +52,11 @@ pub struct Args {
     /// them, once the skeleton is fixed (0: keep the sampled rest frame as the rest shape).
     #[arg(long, default_value_t = RigOptions::default().polish_rounds)]
     pub polish_rounds: usize,
+    /// Tip joints at the ends of the leaf bones whose elements reach at least this % of the
+    /// diagonal past their pivot (the hands and feet beyond the last pivot; `riggs run`
+    /// uses 6). Default: none.
+    #[arg(long)]
+    pub leaf_tips: Option<f64>,
     /// Temporal prior on the poses once the skeleton is fixed (the search uses 1e-4). For
     /// noisy captures, such as another tool's Gaussian sequence: `riggs run` uses 1e-2 on
     /// its reconstructions, where thin parts otherwise turn about their axis between keys.
@@ -107,6 +112,12 @@ impl Args {
             "--merge-rel {} must be a number >= 0",
             self.merge_rel
         );
+        if let Some(t) = self.leaf_tips {
+            anyhow::ensure!(
+                t.is_finite() && (0.0..=100.0).contains(&t),
+                "--leaf-tips {t} must be a percentage in 0..=100"
+            );
+        }
         if let Some(p) = self.pose_smooth {
             anyhow::ensure!(
                 p.is_finite() && p >= 0.0,
@@ -126,6 +137,7 @@ impl Args {
         o.polish_rounds = self.polish_rounds;
         o.merge_rel = self.merge_rel;
         o.pose_smooth = self.pose_smooth;
+        o.leaf_tips = self.leaf_tips.map(|t| t / 100.0);
         Ok(o)
     }
 }

@@ -1,8 +1,11 @@
-//! D-NeRF / NeRF-synthetic datasets: `transforms_{train,val,test}.json` with
+//! Datasets of posed frames: D-NeRF / NeRF-synthetic `transforms_{train,val,test}.json` with
 //! `camera_angle_x` and frames of `file_path` (no extension), `time` in [0, 1] and a
-//! camera-to-world `transform_matrix`; also nerfstudio's single `transforms.json` with
-//! `fl_x`/`fl_y`/`cx`/`cy`. Images are RGBA PNGs.
+//! camera-to-world `transform_matrix`, or nerfstudio's single `transforms.json`
+//! ([`super::nerfstudio`]). Every frame gets an object mask ([`super::masks`]) and, for real
+//! lenses, the distortion [`load_frame`] removes.
 
+use super::lens::Distortion;
+use super::masks::{mask_for, Mask, MaskOptions};
 use super::IoError;
 use crate::scene::up::{UpChoice, WorldUp};
 use crate::scene::Camera;
@@ -19,8 +22,12 @@ pub struct Frame {
     pub image: PathBuf,
     /// Normalised time in [0, 1].
     pub time: f32,
-    /// The camera that saw it.
+    /// The camera that saw it (a pinhole: `lens` is removed on load).
     pub camera: Camera,
+    /// Where the object's mask comes from.
+    pub mask: Mask,
+    /// The lens distortion of the image file (None: a pinhole image).
+    pub lens: Option<Distortion>,
 }
 
 /// A dataset: frames per split ("train", "val", "test"; nerfstudio data has "train" only).
@@ -37,6 +44,20 @@ pub struct Dataset {
     /// The file's world up and the rotation already applied to every camera: the cameras
     /// above are in riggs' world (+Y up).
     pub world: WorldUp,
+    /// Seconds per unit of normalised time, when the files say (frames in order at a known
+    /// frame rate).
+    pub seconds_per_unit: Option<f64>,
+}
+
+/// How a dataset is read beyond what its files say.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DatasetOptions {
+    /// The world's up axis.
+    pub up: UpChoice,
+    /// Where masks come from when the frames have no alpha.
+    pub masks: MaskOptions,
+    /// Frame rate of a capture whose times are its frames' order (overrides the file's).
+    pub fps: Option<f64>,
 }
 
 impl Dataset {
@@ -60,10 +81,31 @@ pub struct RgbaImage {
     pub pixels: Vec<[f32; 4]>,
 }
 
-/// Reads a dataset folder: D-NeRF split files when present, else nerfstudio `transforms.json`,
-/// and turns its world upright: the up axis is `up`, or read off the cameras of every split
-/// ([`WorldUp::from_cameras`]).
+/// [`read_with`] with masks found as the dataset's files say and no frame rate given.
 pub fn read(root: &Path, up: UpChoice) -> Result<Dataset, IoError> {
+    read_with(
+        root,
+        &DatasetOptions {
+            up,
+            ..DatasetOptions::default()
+        },
+    )
+}
+
+/// Reads a dataset folder: D-NeRF split files when present, else nerfstudio `transforms.json`,
+/// and turns its world upright: the up axis is `o.up`, or read off the cameras of every split
+/// ([`WorldUp::from_cameras`]).
+pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
+    if let Some(f) = o.fps {
+        if !(f.is_finite() && f > 0.0) {
+            return Err(IoError::format(
+                root,
+                "--fps",
+                format!("{f} is not a positive frame rate"),
+            ));
+        }
+    }
+    let up = o.up;
     if !root.is_dir() {
         return Err(IoError::format(
             root,
@@ -75,9 +117,10 @@ pub fn read(root: &Path, up: UpChoice) -> Result<Dataset, IoError> {
     for name in ["train", "val", "test"] {
         let p = root.join(format!("transforms_{name}.json"));
         if p.exists() {
-            raw.push((name.to_string(), read_split(root, &p)?));
+            raw.push((name.to_string(), read_split(root, &p, &o.masks)?));
         }
     }
+    let mut seconds_per_unit = None;
     if raw.is_empty() {
         let p = root.join("transforms.json");
         if !p.exists() {
@@ -87,7 +130,11 @@ pub fn read(root: &Path, up: UpChoice) -> Result<Dataset, IoError> {
                 "no transforms_train.json or transforms.json",
             ));
         }
-        raw.push(("train".to_string(), read_split(root, &p)?));
+        let listing = super::nerfstudio::read(root, &p, &o.masks)?;
+        if let (Some(n), Some(fps)) = (listing.ordered_frames, o.fps.or(listing.fps)) {
+            seconds_per_unit = Some(n.saturating_sub(1).max(1) as f64 / fps);
+        }
+        raw = listing.splits;
     }
     // Turned upright in f64 from the files' own digits, then rounded once: a world written
     // tilted reads back as the same cameras as the world written upright.
@@ -135,12 +182,17 @@ pub fn read(root: &Path, up: UpChoice) -> Result<Dataset, IoError> {
         width,
         height,
         world,
+        seconds_per_unit,
     })
 }
 
-/// The frames of one split file, each with its camera-to-world transform in f64 as written
-/// (the frame's own camera holds it rounded, not yet turned upright).
-fn read_split(root: &Path, path: &Path) -> Result<Vec<(Frame, glam::DMat4)>, IoError> {
+/// The frames of one D-NeRF split file, each with its camera-to-world transform in f64 as
+/// written (the frame's own camera holds it rounded, not yet turned upright).
+fn read_split(
+    root: &Path,
+    path: &Path,
+    masks: &MaskOptions,
+) -> Result<Vec<(Frame, glam::DMat4)>, IoError> {
     let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
     let json: Value = serde_json::from_str(&text).map_err(|e| {
         IoError::format(
@@ -153,7 +205,17 @@ fn read_split(root: &Path, path: &Path) -> Result<Vec<(Frame, glam::DMat4)>, IoE
         .get("frames")
         .and_then(Value::as_array)
         .ok_or_else(|| IoError::format(path, "frames", "missing or not an array"))?;
-    let num = |v: &Value, key: &str| v.get(key).and_then(Value::as_f64);
+    let ax = json
+        .get("camera_angle_x")
+        .and_then(Value::as_f64)
+        .ok_or_else(|| IoError::format(path, "camera_angle_x", "missing or not a number"))?;
+    if !(ax > 0.0 && ax < std::f64::consts::PI) {
+        return Err(IoError::format(
+            path,
+            "camera_angle_x",
+            format!("{ax} is not a field of view in (0, pi)"),
+        ));
+    }
     let mut out = Vec::with_capacity(frames.len());
     let mut prev_time = f32::NEG_INFINITY;
     for (i, fr) in frames.iter().enumerate() {
@@ -189,47 +251,14 @@ fn read_split(root: &Path, path: &Path) -> Result<Vec<(Frame, glam::DMat4)>, IoE
         prev_time = time;
         let m64 = read_matrix(fr.get("transform_matrix"))
             .map_err(|p| IoError::format(path, place("transform_matrix"), p))?;
-        let m = m64.as_mat4();
-        let camera = if let Some(ax) = num(&json, "camera_angle_x") {
-            if !(ax > 0.0 && ax < std::f64::consts::PI) {
-                return Err(IoError::format(
-                    path,
-                    "camera_angle_x",
-                    format!("{ax} is not a field of view in (0, pi)"),
-                ));
-            }
-            Camera::from_fov_x(w, h, ax as f32, m)
-        } else {
-            // nerfstudio: intrinsics per frame or for the whole file.
-            let get = |k: &str| num(fr, k).or_else(|| num(&json, k));
-            let fx = get("fl_x").ok_or_else(|| {
-                IoError::format(path, "camera_angle_x", "no camera_angle_x and no fl_x")
-            })?;
-            let fy = get("fl_y").unwrap_or(fx);
-            let cx = get("cx").unwrap_or(w as f64 / 2.0);
-            let cy = get("cy").unwrap_or(h as f64 / 2.0);
-            if [fx, fy, cx, cy].iter().any(|v| !v.is_finite()) || fx <= 0.0 || fy <= 0.0 {
-                return Err(IoError::format(
-                    path,
-                    place("fl_x"),
-                    "intrinsics must be finite with positive focal lengths",
-                ));
-            }
-            Camera {
-                width: w,
-                height: h,
-                fx: fx as f32,
-                fy: fy as f32,
-                cx: cx as f32,
-                cy: cy as f32,
-                cam_to_world: m,
-            }
-        };
+        let mask = mask_for(&image, None, root, masks, path, &place("file_path"))?;
         out.push((
             Frame {
                 image,
                 time,
-                camera,
+                camera: Camera::from_fov_x(w, h, ax as f32, m64.as_mat4()),
+                mask,
+                lens: None,
             },
             m64,
         ));
@@ -238,7 +267,7 @@ fn read_split(root: &Path, path: &Path) -> Result<Vec<(Frame, glam::DMat4)>, IoE
 }
 
 /// Resolves a frame's `file_path` inside `root`, refusing paths that leave it.
-fn resolve_image(root: &Path, rel: &str) -> Result<PathBuf, String> {
+pub(super) fn resolve_image(root: &Path, rel: &str) -> Result<PathBuf, String> {
     let rel_path = Path::new(rel);
     if rel_path.components().any(|c| {
         matches!(
@@ -265,7 +294,7 @@ fn resolve_image(root: &Path, rel: &str) -> Result<PathBuf, String> {
     ))
 }
 
-fn read_matrix(v: Option<&Value>) -> Result<glam::DMat4, String> {
+pub(super) fn read_matrix(v: Option<&Value>) -> Result<glam::DMat4, String> {
     let rows = v
         .and_then(Value::as_array)
         .ok_or("missing or not a 4x4 array")?;
@@ -312,7 +341,7 @@ fn read_matrix(v: Option<&Value>) -> Result<glam::DMat4, String> {
 }
 
 /// Width and height from the PNG header, refusing absurd sizes before anything is decoded.
-fn image_size(path: &Path) -> Result<(u32, u32), IoError> {
+pub(super) fn image_size(path: &Path) -> Result<(u32, u32), IoError> {
     let (w, h) = image::image_dimensions(path)
         .map_err(|e| IoError::format(path, "header", e.to_string()))?;
     if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
@@ -325,27 +354,60 @@ fn image_size(path: &Path) -> Result<(u32, u32), IoError> {
     Ok((w, h))
 }
 
-/// Decodes a frame's RGBA image; an image without an alpha channel is an error
-/// (riggs needs the silhouette).
+/// Decodes an RGBA image; an image without an alpha channel is an error (riggs needs the
+/// silhouette).
 pub fn load_image(path: &Path) -> Result<RgbaImage, IoError> {
-    let (w, h) = image_size(path)?;
-    let mut reader = image::ImageReader::open(path).map_err(|e| IoError::os(path, e))?;
-    reader.limits(image::Limits::default());
-    let img = reader
-        .with_guessed_format()
-        .map_err(|e| IoError::os(path, e))?
-        .decode()
-        .map_err(|e| IoError::format(path, "pixels", e.to_string()))?;
-    if !img.color().has_alpha() {
+    image_size(path)?;
+    let img = super::masks::decode_checked(path)?;
+    if !img.1 {
         return Err(IoError::format(path, "pixels", "the image has no alpha channel; riggs needs RGBA frames with the object's mask in alpha"));
     }
-    let rgba = img.to_rgba32f();
-    let pixels = rgba.pixels().map(|p| p.0).collect();
-    Ok(RgbaImage {
-        width: w,
-        height: h,
-        pixels,
-    })
+    Ok(to_rgba(img.0))
+}
+
+/// Decodes a frame with its mask as alpha and its lens distortion removed.
+pub fn load_frame(f: &Frame) -> Result<RgbaImage, IoError> {
+    if f.mask == Mask::Alpha {
+        let img = load_image(&f.image)?;
+        return Ok(match f.lens {
+            None => img,
+            Some(lens) => {
+                let raw = image::Rgba32FImage::from_raw(
+                    img.width,
+                    img.height,
+                    img.pixels.into_iter().flatten().collect(),
+                )
+                .ok_or_else(|| {
+                    IoError::format(&f.image, "pixels", "pixel count does not match the size")
+                })?;
+                to_rgba(undistorted(&raw, f, lens))
+            }
+        });
+    }
+    image_size(&f.image)?;
+    let (mut img, _) = super::masks::decode_checked(&f.image)?;
+    super::masks::apply(&mut img, &f.image, &f.mask)?;
+    Ok(to_rgba(match f.lens {
+        None => img,
+        Some(lens) => undistorted(&img, f, lens),
+    }))
+}
+
+fn undistorted(img: &image::Rgba32FImage, f: &Frame, lens: Distortion) -> image::Rgba32FImage {
+    let c = &f.camera;
+    super::lens::undistort(
+        img,
+        (c.fx as f64, c.fy as f64, c.cx as f64, c.cy as f64),
+        lens,
+    )
+}
+
+fn to_rgba(img: image::Rgba32FImage) -> RgbaImage {
+    RgbaImage {
+        width: img.width(),
+        height: img.height(),
+        pixels: img.pixels().map(|p| p.0).collect(),
+    }
 }
 
 /// Writes an RGBA image with channels in [0, 1] as an 8-bit PNG, atomically.

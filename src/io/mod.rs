@@ -7,8 +7,11 @@ pub mod dnerf;
 pub mod gaussian_ply;
 pub mod gltf;
 pub mod ground_truth;
+pub mod lens;
+pub mod masks;
 pub mod mesh_seq;
 pub mod motion;
+pub mod nerfstudio;
 pub mod ply;
 
 pub use atomic::write_atomic;

@@ -5,7 +5,6 @@ use super::{load, PipelineError, Preset, ReconConfig};
 use crate::progress::Progress;
 use crate::recon::driver::{fit_probed, FitOptions, ReconError};
 use crate::recon::train::{evaluate, Trainer};
-use crate::scene::up::UpChoice;
 use std::path::Path;
 
 /// One evaluation of a preset's run.
@@ -71,7 +70,7 @@ pub fn recon(
             cfg.train.seed = s;
         }
         cfg.test_side = Some(o.test_side);
-        let data = load(dataset, &cfg, UpChoice::Auto, None)?;
+        let data = load(dataset, &cfg, &Default::default(), None)?;
         if data.test.is_empty() {
             return Err(PipelineError::Setting(format!(
                 "{}: no test or val frames to evaluate",

@@ -102,6 +102,10 @@ pub struct RunConfig {
     pub preset: Preset,
     /// Up axis of the dataset's world.
     pub up: UpChoice,
+    /// Where the frames' masks come from when they have no alpha.
+    pub masks: crate::io::masks::MaskOptions,
+    /// Frame rate of a capture whose times are its frames' order.
+    pub fps: Option<f64>,
     /// Seconds per unit of the dataset's normalised time (None: from the ground truth,
     /// else 1 s).
     pub duration: Option<f64>,
@@ -128,6 +132,8 @@ impl RunConfig {
         RunConfig {
             preset: p,
             up: UpChoice::Auto,
+            masks: crate::io::masks::MaskOptions::default(),
+            fps: None,
             duration: None,
             recon: ReconConfig::preset(p),
             rig: Self::video_rig(),
@@ -142,14 +148,27 @@ impl RunConfig {
         }
     }
 
+    /// How the dataset is read: its up axis, masks and frame rate.
+    pub fn dataset_options(&self) -> crate::io::dnerf::DatasetOptions {
+        crate::io::dnerf::DatasetOptions {
+            up: self.up,
+            masks: self.masks.clone(),
+            fps: self.fps,
+        }
+    }
+
     /// The rig settings for reconstructed motion: it is noisy, so only the rest shape and
     /// weights are polished (re-fitting the poses there fits the noise and raised the
     /// held-out error), and a 100x stronger temporal prior once the skeleton is fixed keeps
-    /// thin parts from turning about their axis between frames.
+    /// thin parts from turning about their axis between frames. Leaf bones get tip joints
+    /// where their Gaussians end 6 % of the diagonal or more past the pivot: the zoo's leaf
+    /// recall rose from 0.18-0.61 to 0.18-0.81 and CesiumMan's farthest leaf came 2.8 points
+    /// closer, at no cost in PSNR (docs/EXPERIMENTS.md, "Tip joints").
     pub fn video_rig() -> RigOptions {
         RigOptions {
             polish_rounds: 1,
             pose_smooth: Some(1e-2),
+            leaf_tips: Some(0.06),
             ..RigOptions::default()
         }
     }

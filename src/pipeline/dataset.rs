@@ -5,7 +5,7 @@ use super::{PipelineError, ReconConfig};
 use crate::io::{dnerf, ground_truth, IoError};
 use crate::recon::data::{factor_for, load_views, View};
 use crate::recon::joints_gt;
-use crate::scene::up::{UpChoice, WorldUp};
+use crate::scene::up::WorldUp;
 use std::path::{Path, PathBuf};
 
 /// The clip length (seconds per unit of normalised time) and where it came from.
@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 pub struct Duration {
     /// Seconds per unit of normalised time.
     pub seconds: f64,
-    /// "--duration", "gt/ground_truth.json", "gt/joints.json" or "default (1 s per unit)".
+    /// "--duration", "the capture's frame rate", "gt/ground_truth.json", "gt/joints.json" or
+    /// "default (1 s per unit)".
     pub source: &'static str,
 }
 
@@ -41,12 +42,12 @@ impl Loaded {
     }
 }
 
-/// Reads `root` (D-NeRF or nerfstudio transforms, RGBA frames) with the training views
-/// downscaled to `recon.max_side` and the test views to `recon.test_side`.
+/// Reads `root` (D-NeRF or nerfstudio transforms, frames with their masks) with the training
+/// views downscaled to `recon.max_side` and the test views to `recon.test_side`.
 pub fn load(
     root: &Path,
     recon: &ReconConfig,
-    up: UpChoice,
+    opts: &dnerf::DatasetOptions,
     duration: Option<f64>,
 ) -> Result<Loaded, PipelineError> {
     recon.check()?;
@@ -54,7 +55,7 @@ pub fn load(
         path: root.to_path_buf(),
         source,
     };
-    let ds = dnerf::read(root, up).map_err(dataset_err)?;
+    let ds = dnerf::read_with(root, opts).map_err(dataset_err)?;
     let side = ds.width.max(ds.height);
     let bg = recon.train.background;
     let frames_err = |split: &str, e: crate::recon::data::DataError| PipelineError::Frames {
@@ -76,7 +77,13 @@ pub fn load(
         load_views(&ds, test_split, f, bg, false).map_err(|e| frames_err(test_split, e))?
     };
     let times: Vec<f32> = train.iter().map(|v| v.time).collect();
-    let duration = clip_duration(root, &times, duration)?;
+    let duration = clip_duration(
+        root,
+        &times,
+        duration
+            .map(|d| (d, "--duration"))
+            .or(ds.seconds_per_unit.map(|d| (d, "the capture's frame rate"))),
+    )?;
     Ok(Loaded {
         root: root.to_path_buf(),
         train,
@@ -86,23 +93,21 @@ pub fn load(
     })
 }
 
-/// D-NeRF times are normalised to [0, 1]; the clip's seconds come from `explicit`, else
-/// the ground truth's own times or duration, else 1 s per unit of time.
+/// D-NeRF times are normalised to [0, 1]; the clip's seconds come from `explicit` (seconds
+/// per unit and where they came from: `--duration`, a frame rate), else the ground truth's
+/// own times or duration, else 1 s per unit of time.
 pub fn clip_duration(
     dataset: &Path,
     train_times: &[f32],
-    explicit: Option<f64>,
+    explicit: Option<(f64, &'static str)>,
 ) -> Result<Duration, PipelineError> {
-    if let Some(d) = explicit {
+    if let Some((d, source)) = explicit {
         if !(d.is_finite() && d > 0.0) {
             return Err(PipelineError::Setting(format!(
                 "--duration must be a positive number of seconds, not {d}"
             )));
         }
-        return Ok(Duration {
-            seconds: d,
-            source: "--duration",
-        });
+        return Ok(Duration { seconds: d, source });
     }
     let gt = dataset.join("gt");
     if gt.join(ground_truth::JSON_NAME).is_file() {

@@ -185,7 +185,7 @@ pub fn run(
     progress: Progress,
 ) -> Result<RunReport, PipelineError> {
     let t0 = std::time::Instant::now();
-    let data = load(dataset, &cfg.recon, cfg.up, cfg.duration)?;
+    let data = load(dataset, &cfg.recon, &cfg.dataset_options(), cfg.duration)?;
     progress(Event::Note(format!("up axis: {}", data.world.describe())));
     let recon_dir = out.join("recon");
     let rec = reconstruct(&data, &cfg.recon, Some(&recon_dir), progress)?;

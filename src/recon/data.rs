@@ -178,7 +178,7 @@ pub fn load_views(
     frames
         .par_iter()
         .map(|f| {
-            let img = dnerf::load_image(&f.image)?;
+            let img = dnerf::load_frame(f)?;
             if img.width != f.camera.width || img.height != f.camera.height {
                 return Err(DataError::Frame {
                     path: f.image.clone(),
@@ -236,6 +236,8 @@ mod tests {
             image: PathBuf::from(format!("r_{time}.png")),
             time,
             camera: Camera::from_fov_x(8, 8, 0.7, m),
+            mask: crate::io::masks::Mask::Alpha,
+            lens: None,
         }
     }
 

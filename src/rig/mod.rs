@@ -22,6 +22,7 @@ mod search;
 pub mod skeleton;
 pub mod split;
 mod stages;
+mod tips;
 
 pub use model::{Rig, Surface, RIG_JSON};
 
@@ -84,6 +85,9 @@ pub struct RigOptions {
     /// structure search's `fit.smooth`). Reconstructed motion needs a stronger one than the
     /// search: its thin parts turn about their own axis from frame to frame.
     pub pose_smooth: Option<f64>,
+    /// A tip joint at the end of every leaf bone whose elements reach at least this fraction
+    /// of the diagonal past its pivot (None: no tips).
+    pub leaf_tips: Option<f64>,
 }
 
 impl Default for RigOptions {
@@ -112,6 +116,7 @@ impl Default for RigOptions {
             motion_labels: false,
             polish_rounds: 3,
             pose_smooth: None,
+            leaf_tips: None,
         }
     }
 }
@@ -214,6 +219,7 @@ pub fn rig_motion(
     run.polish();
     clock.lap("merge+refit");
     let held = run.held_out();
+    run.add_leaf_tips();
     let rmse = run.rmse();
     clock.lap("heldout+eval");
     Ok(run.finish(rmse, held, node_rest, gaussians, clock))

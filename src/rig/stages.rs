@@ -465,6 +465,14 @@ impl<'a> Run<'a> {
     }
 
     /// RMSE of the rig over every frame of the capture.
+    /// Tip joints at the ends of the leaf bones (`o.leaf_tips`), in every pose.
+    pub(super) fn add_leaf_tips(&mut self) {
+        let Some(min) = self.o.leaf_tips else { return };
+        let tips =
+            super::tips::leaf_tips(&self.bones, &self.st.w, &self.st.rest, min * self.tpl.scale);
+        super::tips::add_tips(&mut self.bones, &mut self.st.poses, &tips);
+    }
+
     pub(super) fn rmse(&self) -> f64 {
         let seq = self.seq;
         let every: Vec<&[[f32; 3]]> = (0..seq.frames()).map(|f| seq.frame(f)).collect();
