@@ -454,3 +454,215 @@ fn bad_layouts_are_clear_errors() {
     assert!(e.contains("train_000.png") && e.contains("5x5"), "{e}");
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+/// The D-NeRF training frames of `src` as a COLMAP model in `dst` (RGB frames in images/,
+/// masks in masks/, one PINHOLE camera, text or binary files), its world moved by a rotation,
+/// a scale of 3.7 and a shift, as COLMAP's arbitrary world would be.
+fn to_colmap(src: &Path, dst: &Path, binary: bool) {
+    use glam::{DMat3, DQuat, DVec3};
+    std::fs::create_dir_all(dst.join("images")).unwrap();
+    std::fs::create_dir_all(dst.join("masks")).unwrap();
+    std::fs::create_dir_all(dst.join("sparse/0")).unwrap();
+    let t: Value =
+        serde_json::from_str(&std::fs::read_to_string(src.join("transforms_train.json")).unwrap())
+            .unwrap();
+    let (turn, scale, shift) = (
+        DQuat::from_euler(glam::EulerRot::XYZ, 0.4, -1.1, 0.7),
+        3.7,
+        DVec3::new(5.0, -2.0, 9.0),
+    );
+    let mut cams = Vec::new();
+    let mut size = (0, 0, 0.0);
+    for (i, f) in t["frames"].as_array().unwrap().iter().enumerate() {
+        let rel = f["file_path"].as_str().unwrap();
+        let img = image::open(src.join(format!("{rel}.png")))
+            .unwrap()
+            .to_rgba8();
+        let (w, h) = img.dimensions();
+        let ax = t["camera_angle_x"].as_f64().unwrap();
+        size = (w, h, w as f64 / 2.0 / (ax / 2.0).tan());
+        let name = format!("frame_{i}.png");
+        image::RgbImage::from_fn(w, h, |x, y| {
+            let p = img.get_pixel(x, y).0;
+            image::Rgb([p[0], p[1], p[2]])
+        })
+        .save(dst.join("images").join(&name))
+        .unwrap();
+        image::GrayImage::from_fn(w, h, |x, y| image::Luma([img.get_pixel(x, y).0[3]]))
+            .save(dst.join("masks").join(&name))
+            .unwrap();
+        let rows: Vec<Vec<f64>> = f["transform_matrix"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                r.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect();
+        let r_gl = DMat3::from_cols_array_2d(&[
+            [rows[0][0], rows[1][0], rows[2][0]],
+            [rows[0][1], rows[1][1], rows[2][1]],
+            [rows[0][2], rows[1][2], rows[2][2]],
+        ]);
+        let c = DVec3::new(rows[0][3], rows[1][3], rows[2][3]);
+        let r_cv =
+            DMat3::from_quat(turn) * r_gl * DMat3::from_diagonal(DVec3::new(1.0, -1.0, -1.0));
+        let c2 = turn * c * scale + shift;
+        let w2c = r_cv.transpose();
+        let q = DQuat::from_mat3(&w2c);
+        cams.push((name, q, -(w2c * c2)));
+    }
+    let (w, h, f) = size;
+    let model = dst.join("sparse/0");
+    if binary {
+        let mut b = Vec::new();
+        b.extend(1u64.to_le_bytes());
+        b.extend(1u32.to_le_bytes());
+        b.extend(1i32.to_le_bytes()); // PINHOLE
+        b.extend((w as u64).to_le_bytes());
+        b.extend((h as u64).to_le_bytes());
+        for p in [f, f, w as f64 / 2.0, h as f64 / 2.0] {
+            b.extend(p.to_le_bytes());
+        }
+        std::fs::write(model.join("cameras.bin"), b).unwrap();
+        let mut b = Vec::new();
+        b.extend((cams.len() as u64).to_le_bytes());
+        for (i, (name, q, t)) in cams.iter().enumerate() {
+            b.extend((i as u32 + 1).to_le_bytes());
+            for v in [q.w, q.x, q.y, q.z, t.x, t.y, t.z] {
+                b.extend(v.to_le_bytes());
+            }
+            b.extend(1u32.to_le_bytes());
+            b.extend(name.as_bytes());
+            b.push(0);
+            b.extend(0u64.to_le_bytes());
+        }
+        std::fs::write(model.join("images.bin"), b).unwrap();
+    } else {
+        std::fs::write(
+            model.join("cameras.txt"),
+            format!(
+                "# Camera list\n1 PINHOLE {w} {h} {f} {f} {} {}\n",
+                w as f64 / 2.0,
+                h as f64 / 2.0
+            ),
+        )
+        .unwrap();
+        let mut s = String::from("# Image list\n");
+        for (i, (name, q, t)) in cams.iter().enumerate() {
+            s += &format!(
+                "{} {} {} {} {} {} {} {} 1 {name}\n\n",
+                i + 1,
+                q.w,
+                q.x,
+                q.y,
+                q.z,
+                t.x,
+                t.y,
+                t.z
+            );
+        }
+        std::fs::write(model.join("images.txt"), s).unwrap();
+    }
+}
+
+#[test]
+fn a_colmap_model_in_an_arbitrary_world_loads_the_same_views_up_to_a_similarity() {
+    let root = tmp("colmap");
+    let orig = root.join("dnerf");
+    video(&orig, 8, 32);
+    let base = loaded(&orig, MaskOptions::default());
+    for binary in [false, true] {
+        let dst = root.join(if binary { "bin" } else { "txt" });
+        to_colmap(&orig, &dst, binary);
+        let got = loaded(&dst, MaskOptions::default());
+        assert_eq!(got.train.len(), base.train.len());
+        let (px, _) = compare(&base.train, &got.train);
+        assert!(px <= 1.5 / 255.0, "binary {binary}: views differ by {px}");
+        // Intrinsics are the same; poses differ by one similarity: the relative rotations
+        // between cameras agree and the centres' distances keep one ratio.
+        let r =
+            |v: &riggs::recon::data::View| glam::DMat3::from_mat4(v.camera.cam_to_world.as_dmat4());
+        let c = |v: &riggs::recon::data::View| v.camera.cam_to_world.w_axis.truncate().as_dvec3();
+        let ratio = c(&got.train[0]).distance(c(&got.train[1]))
+            / c(&base.train[0]).distance(c(&base.train[1]));
+        for i in 0..base.train.len() {
+            let (a, b) = (&base.train[i], &got.train[i]);
+            assert_eq!((a.camera.fx, a.camera.cx), (b.camera.fx, b.camera.cx));
+            for j in 0..base.train.len() {
+                let (ra, rb) = (
+                    r(a).transpose() * r(&base.train[j]),
+                    r(b).transpose() * r(&got.train[j]),
+                );
+                assert!(
+                    (ra - rb).abs().to_cols_array().iter().all(|d| *d < 1e-4),
+                    "relative rotation {i}-{j}"
+                );
+                let (da, db) = (
+                    c(a).distance(c(&base.train[j])),
+                    c(b).distance(c(&got.train[j])),
+                );
+                assert!(
+                    (db - ratio * da).abs() < 1e-3 * da.max(1e-3),
+                    "distance {i}-{j}"
+                );
+            }
+        }
+        // The object sits at the origin with a radius of about one unit.
+        let centre = got.train.iter().map(|v| c(v).length()).sum::<f64>() / got.train.len() as f64;
+        let orig_centre =
+            base.train.iter().map(|v| c(v).length()).sum::<f64>() / base.train.len() as f64;
+        assert!(
+            (centre / orig_centre - ratio).abs() < 0.1 * ratio,
+            "cameras at {centre} vs {orig_centre} x {ratio}"
+        );
+    }
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn bad_colmap_models_are_clear_errors() {
+    let root = tmp("colmap-bad");
+    let orig = root.join("dnerf");
+    video(&orig, 4, 16);
+    let dst = root.join("bin");
+    to_colmap(&orig, &dst, true);
+    let model = dst.join("sparse/0");
+    let cams = std::fs::read(model.join("cameras.bin")).unwrap();
+    let imgs = std::fs::read(model.join("images.bin")).unwrap();
+    let d = DatasetOptions::default();
+    let with = |file: &str, bytes: &[u8]| {
+        std::fs::write(model.join(file), bytes).unwrap();
+        let e = error_of(&dst, &d);
+        std::fs::write(model.join("cameras.bin"), &cams).unwrap();
+        std::fs::write(model.join("images.bin"), &imgs).unwrap();
+        e
+    };
+    let mut lying = cams.clone();
+    lying[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+    assert!(with("cameras.bin", &lying).contains("does not fit"));
+    let mut model_id = cams.clone();
+    model_id[12..16].copy_from_slice(&99i32.to_le_bytes());
+    assert!(with("cameras.bin", &model_id).contains("unknown camera model id 99"));
+    let mut fov = cams.clone();
+    fov[12..16].copy_from_slice(&7i32.to_le_bytes());
+    assert!(with("cameras.bin", &fov).contains("FOV"));
+    let mut nan = cams.clone();
+    let at = nan.len() - 8;
+    nan[at..].copy_from_slice(&f64::NAN.to_le_bytes());
+    assert!(with("cameras.bin", &nan).contains("not finite"));
+    assert!(with("images.bin", &imgs[..imgs.len() - 5]).contains("ends inside"));
+    let mut one = imgs.clone();
+    one[..8].copy_from_slice(&1u64.to_le_bytes());
+    // Only the first image is registered: the rest of images/ is named.
+    let e = with("images.bin", &one[..]);
+    assert!(
+        e.contains("registered 1 of the 4") && e.contains("frame_1.png"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&root).unwrap();
+}

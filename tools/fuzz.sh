@@ -15,7 +15,7 @@
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
-TARGETS="gltf gaussian_ply mesh_ply obj bvh dnerf nerfstudio ground_truth rig_folder frame_image"
+TARGETS="gltf gaussian_ply mesh_ply obj bvh dnerf nerfstudio colmap ground_truth rig_folder frame_image"
 [[ $# -eq 2 ]] || { echo "usage: tools/fuzz.sh TARGET|all SECONDS (targets: $TARGETS)" >&2; exit 2; }
 WHICH=$1 SECONDS_EACH=$2
 [[ $WHICH == all ]] && WHICH=$TARGETS
@@ -61,6 +61,22 @@ seed() { # seed TARGET: fill fuzz/corpus/TARGET when it is empty
     nerfstudio)
       printf '{"fl_x": 4, "fl_y": 4.5, "cx": 2, "cy": 2, "w": 4, "h": 4, "camera_model": "OPENCV", "k1": 0.1, "p2": 0.01, "fps": 24,\n "frames": [{"file_path": "images/a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]},\n  {"file_path": "images/a.png", "mask_path": "masks/a.png", "transform_matrix": [[0,0,1,3],[0,1,0,0],[-1,0,0,0],[0,0,0,1]]}]}\n' > "$c/opencv.json"
       printf '{"fl_x": 4, "camera_model": "OPENCV_FISHEYE", "k1": 0.05, "k4": 0.001, "train_filenames": ["images/a.png"], "test_filenames": ["./images/a.png"],\n "frames": [{"file_path": "images/a.png", "time": 0, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]}, {"file_path": "images/a.png", "time": 1, "mask_path": "masks/b.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]}]}\n' > "$c/fisheye.json" ;;
+    colmap)
+      # Two cameras 3 units from the origin, looking at it, in COLMAP's text and binary forms.
+      local m="$SEEDS/colmap" && mkdir -p "$m/txt/sparse" "$m/bin/sparse"
+      printf '# Camera list\n1 OPENCV 4 4 4 4 2 2 0.1 0.01 0.001 0\n' > "$m/txt/sparse/cameras.txt"
+      printf '# Image list\n1 1 0 0 0 0 0 3 1 frame_0.png\n\n2 0.7071068 0 0.7071068 0 0 0 3 1 frame_1.png\n\n' > "$m/txt/sparse/images.txt"
+      "$py" - "$m/bin/sparse" <<'PY'
+import struct, sys
+d = sys.argv[1]
+open(f"{d}/cameras.bin", "wb").write(struct.pack("<QIiQQ4d", 1, 1, 1, 4, 4, 4, 4, 2, 2))
+imgs = struct.pack("<Q", 2)
+for i, (q, name) in enumerate([((1, 0, 0, 0), b"frame_0.png"), ((0.7071068, 0, 0.7071068, 0), b"frame_1.png")]):
+    imgs += struct.pack("<I4d3dI", i + 1, *q, 0, 0, 3, 1) + name + b"\0" + struct.pack("<Q", 0)
+open(f"{d}/images.bin", "wb").write(imgs)
+PY
+      "$py" tools/fuzz_pack.py "$m/txt" "$c/txt-model"
+      "$py" tools/fuzz_pack.py "$m/bin" "$c/bin-model" ;;
     ground_truth) "$py" tools/fuzz_pack.py "$SEEDS/data/gt" "$c/tiny-gt" ;;
     rig_folder) "$py" tools/fuzz_pack.py "$SEEDS/run/rig" "$c/tiny-rig" --max-bytes 65536 ;;
     frame_image) cp "$SEEDS/data/train/r_000.png" "$c/" ;;

@@ -174,6 +174,27 @@ pub fn frame_image(data: &[u8]) -> Result<(), String> {
     outcome(riggs::io::dnerf::load_image(&file("r_000.png", data)))
 }
 
+/// A COLMAP model (an archive of `sparse/cameras.bin|txt`, `sparse/images.bin|txt`, ...)
+/// beside two 4x4 RGB frames `images/frame_0.png`, `images/frame_1.png` and their masks.
+pub fn colmap(data: &[u8]) -> Result<(), String> {
+    use riggs::pipeline::{load, Preset, ReconConfig};
+    let d = folder(data);
+    for sub in ["images", "masks"] {
+        std::fs::create_dir_all(d.join(sub)).expect("the temporary folder is writable");
+    }
+    for k in 0..2 {
+        let rgb = image::RgbImage::from_pixel(4, 4, image::Rgb([30, 90 * k as u8, 200]));
+        let mask =
+            image::GrayImage::from_fn(4, 4, |x, y| image::Luma([if x + y < 5 { 255 } else { 0 }]));
+        rgb.save(d.join(format!("images/frame_{k}.png")))
+            .expect("the temporary folder is writable");
+        mask.save(d.join(format!("masks/frame_{k}.png")))
+            .expect("the temporary folder is writable");
+    }
+    let cfg = ReconConfig::preset(Preset::Quick);
+    outcome(load(&d, &cfg, &Default::default(), None))
+}
+
 /// Every target by name, for the regression tests and tools.
 pub const TARGETS: &[(&str, fn(&[u8]) -> Result<(), String>)] = &[
     ("gltf", gltf),
@@ -183,6 +204,7 @@ pub const TARGETS: &[(&str, fn(&[u8]) -> Result<(), String>)] = &[
     ("bvh", bvh),
     ("dnerf", dnerf),
     ("nerfstudio", nerfstudio),
+    ("colmap", colmap),
     ("ground_truth", ground_truth),
     ("rig_folder", rig_folder),
     ("frame_image", frame_image),

@@ -107,14 +107,30 @@ fn describe(p: &Path, up: riggs::scene::up::UpChoice) -> anyhow::Result<Value> {
     anyhow::ensure!(p.is_dir(), "no such file or folder");
     let mut out = serde_json::Map::new();
     // exists(), not is_file(): a split file that cannot be read must be reported, not skipped.
-    if p.join("transforms_train.json").exists() || p.join("transforms.json").exists() {
+    if p.join("transforms_train.json").exists()
+        || p.join("transforms.json").exists()
+        || riggs::io::colmap::model_dir(p).is_some()
+    {
         let ds = dnerf::read(p, up)?;
         let splits: serde_json::Map<String, Value> = ds
             .splits
             .iter()
             .map(|(n, f)| (n.clone(), json!({"frames": f.len(), "time_min": f.first().map(|x| x.time), "time_max": f.last().map(|x| x.time)})))
             .collect();
-        out.insert("kind".into(), json!("dnerf"));
+        out.insert("kind".into(), json!(ds.layout.name()));
+        out.insert("units".into(), json!(ds.layout.units()));
+        let masks: std::collections::BTreeSet<&str> = ds
+            .splits
+            .iter()
+            .flat_map(|(_, f)| f.iter().map(|x| x.mask.describe()))
+            .collect();
+        out.insert("masks".into(), json!(masks));
+        let lens = ds
+            .splits
+            .iter()
+            .flat_map(|(_, f)| f.iter())
+            .any(|x| x.lens.is_some());
+        out.insert("distortion_removed_on_load".into(), json!(lens));
         out.insert("width".into(), json!(ds.width));
         out.insert("height".into(), json!(ds.height));
         out.insert(

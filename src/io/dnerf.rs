@@ -1,7 +1,7 @@
 //! Datasets of posed frames: D-NeRF / NeRF-synthetic `transforms_{train,val,test}.json` with
 //! `camera_angle_x` and frames of `file_path` (no extension), `time` in [0, 1] and a
-//! camera-to-world `transform_matrix`, or nerfstudio's single `transforms.json`
-//! ([`super::nerfstudio`]). Every frame gets an object mask ([`super::masks`]) and, for real
+//! camera-to-world `transform_matrix`, nerfstudio's single `transforms.json`
+//! ([`super::nerfstudio`]) or a COLMAP sparse model beside `images/` ([`super::colmap`]). Every frame gets an object mask ([`super::masks`]) and, for real
 //! lenses, the distortion [`load_frame`] removes.
 
 use super::lens::Distortion;
@@ -47,6 +47,40 @@ pub struct Dataset {
     /// Seconds per unit of normalised time, when the files say (frames in order at a known
     /// frame rate).
     pub seconds_per_unit: Option<f64>,
+    /// Which files it was read from.
+    pub layout: Layout,
+}
+
+/// The files a dataset was read from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    /// `transforms_{train,val,test}.json`.
+    DNerf,
+    /// nerfstudio's `transforms.json`.
+    Nerfstudio,
+    /// A COLMAP sparse model beside `images/`.
+    Colmap,
+}
+
+impl Layout {
+    /// The name `riggs info` prints.
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::DNerf => "dnerf",
+            Layout::Nerfstudio => "nerfstudio",
+            Layout::Colmap => "colmap",
+        }
+    }
+
+    /// What one unit of the cameras' world is.
+    pub fn units(self) -> &'static str {
+        match self {
+            Layout::DNerf | Layout::Nerfstudio => {
+                "the file's own (metres when the capture app wrote metric poses)"
+            }
+            Layout::Colmap => "arbitrary (COLMAP's scale, normalised so the object's radius is 1)",
+        }
+    }
 }
 
 /// How a dataset is read beyond what its files say.
@@ -110,7 +144,7 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
         return Err(IoError::format(
             root,
             "folder",
-            "not a dataset folder (expected transforms_train.json or transforms.json inside)",
+            "not a dataset folder (expected transforms_train.json, transforms.json or sparse/0/ inside)",
         ));
     }
     let mut raw = Vec::new();
@@ -121,16 +155,22 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
         }
     }
     let mut seconds_per_unit = None;
+    let mut layout = Layout::DNerf;
     if raw.is_empty() {
         let p = root.join("transforms.json");
-        if !p.exists() {
+        let listing = if p.exists() {
+            layout = Layout::Nerfstudio;
+            super::nerfstudio::read(root, &p, &o.masks)?
+        } else if let Some(model) = super::colmap::model_dir(root) {
+            layout = Layout::Colmap;
+            super::colmap::read(root, &model, &o.masks)?
+        } else {
             return Err(IoError::format(
                 root,
                 "folder",
-                "no transforms_train.json or transforms.json",
+                "no transforms_train.json, transforms.json or COLMAP model (sparse/0/cameras.bin or .txt)",
             ));
-        }
-        let listing = super::nerfstudio::read(root, &p, &o.masks)?;
+        };
         if let (Some(n), Some(fps)) = (listing.ordered_frames, o.fps.or(listing.fps)) {
             seconds_per_unit = Some(n.saturating_sub(1).max(1) as f64 / fps);
         }
@@ -183,6 +223,7 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
         height,
         world,
         seconds_per_unit,
+        layout,
     })
 }
 

@@ -88,6 +88,18 @@ pub enum Mask {
     Key(ChromaKey),
 }
 
+impl Mask {
+    /// A short description for `riggs info`.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            Mask::Alpha => "the frames' alpha",
+            Mask::File { invert: false, .. } => "mask files (white = object)",
+            Mask::File { invert: true, .. } => "mask files, inverted (black = object)",
+            Mask::Key(_) => "chroma key",
+        }
+    }
+}
+
 /// The mask of the frame `image` (listed at `place` of `listing`): its own `mask_path` if
 /// it has one, else a file of the same name in the masks folder, else its alpha, else the
 /// chroma key; a frame with none of them is an error saying which to supply.

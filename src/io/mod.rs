@@ -3,6 +3,7 @@
 
 pub mod atomic;
 pub mod bvh;
+pub mod colmap;
 pub mod dnerf;
 pub mod gaussian_ply;
 pub mod gltf;
