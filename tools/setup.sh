@@ -7,6 +7,7 @@
 #   - cargo-fuzz (crates.io) and the nightly toolchain for the fuzz smoke run (tools/fuzz.sh).
 #   - Godot 3.2's headless build (Debian godot3-server): its importer and runtime check the GLBs.
 #   - Chromium (Debian chromium): Babylon.js draws the exported splats in a real browser.
+#   - ffmpeg and COLMAP (Debian ffmpeg, colmap): `riggs prepare` and the capture tests.
 # Only package registries are used (PyPI, npm, Debian). A stamp file holding a hash of the pin
 # files makes a re-run a fast no-op; change a pin and the next run reinstalls.
 set -euo pipefail
@@ -33,11 +34,11 @@ up_to_date() {
   [[ -f "$STAMP" && "$(cat "$STAMP")" == "$(wanted_stamp)" ]] \
     && [[ -x "$VENV/bin/python" && -f tools/node_modules/.package-lock.json ]] \
     && lavapipe_present && command -v godot3-server >/dev/null && command -v cargo-fuzz >/dev/null \
-    && command -v chromium >/dev/null
+    && command -v chromium >/dev/null && command -v ffmpeg >/dev/null && command -v colmap >/dev/null
 }
 
 if up_to_date; then
-  say "up to date (.venv, tools/node_modules, lavapipe, godot3-server, chromium, cargo-fuzz)"
+  say "up to date (.venv, tools/node_modules, lavapipe, godot3-server, chromium, ffmpeg, colmap, cargo-fuzz)"
   exit 0
 fi
 
@@ -86,6 +87,15 @@ if ! command -v chromium >/dev/null; then
   apt_install chromium
   command -v chromium >/dev/null || die "chromium installed but not on PATH"
 fi
+
+# Frames from videos and cameras from COLMAP (CPU SIFT) for `riggs prepare` and tests/python/test_capture.py.
+for tool in ffmpeg colmap; do
+  if ! command -v "$tool" >/dev/null; then
+    say "installing $tool"
+    apt_install "$tool"
+    command -v "$tool" >/dev/null || die "$tool installed but not on PATH"
+  fi
+done
 
 # The fuzz smoke run (tools/fuzz.sh) needs the nightly toolchain and cargo-fuzz.
 if ! cargo +nightly --version >/dev/null 2>&1; then
