@@ -174,7 +174,8 @@ def main() -> int:
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = a.samples
-    scene.cycles.use_denoising = False
+    # Denoised: render noise would give COLMAP features that match nothing.
+    scene.cycles.use_denoising = True
     scene.cycles.max_bounces = 3
     r.resolution_x = r.resolution_y = a.size
     r.resolution_percentage = 100

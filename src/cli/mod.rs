@@ -5,6 +5,7 @@ mod demo;
 mod eval;
 mod export;
 mod info;
+mod prepare;
 pub mod progress;
 mod reconstruct;
 mod render;
@@ -42,6 +43,8 @@ pub enum Command {
     Reconstruct(reconstruct::Args),
     /// Print what an input holds: frames, cameras, elements, joints, clip length.
     Info(info::Args),
+    /// A video of a real capture into a dataset: frames (ffmpeg), masks, cameras (COLMAP).
+    Prepare(prepare::Args),
     /// The whole product on a D-NeRF video: reconstruct -> rig -> export GLB + USD + metrics.
     Run(run::Args),
     /// Fit a skeleton, skinning weights and per-frame poses to any deforming capture.
@@ -62,6 +65,7 @@ pub fn run(c: Command, ui: &progress::Ui) -> anyhow::Result<()> {
         Command::Export(a) => export::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Info(a) => info::run(a),
+        Command::Prepare(a) => prepare::run(a, ui),
         Command::Reconstruct(a) => reconstruct::run(a, ui),
         Command::Rig(a) => rig::run(a),
         Command::Run(a) => run::run(a, ui),

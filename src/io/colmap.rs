@@ -418,6 +418,60 @@ fn read_model(dir: &Path) -> Result<(HashMap<u32, Intrinsics>, Vec<Registered>),
     Ok((cams, imgs))
 }
 
+/// The sparse points of the model in `dir` (`points3D.bin` or `.txt`; none when absent).
+fn points(dir: &Path) -> Result<Vec<DVec3>, IoError> {
+    let (bin, txt) = (dir.join("points3D.bin"), dir.join("points3D.txt"));
+    if bin.is_file() {
+        let data = read_file(&bin)?;
+        let mut b = Bytes {
+            file: &bin,
+            data: &data,
+            at: 0,
+        };
+        let n = b.count("points", 51)?;
+        let mut out = Vec::with_capacity(n);
+        for _ in 0..n {
+            b.take(8, "a point id")?;
+            let p = DVec3::new(b.f64("a point")?, b.f64("a point")?, b.f64("a point")?);
+            b.take(11, "a point's colour and error")?;
+            let track = b.count("a track", 8)?;
+            b.take(track * 8, "a track")?;
+            out.push(p);
+        }
+        Ok(out)
+    } else if txt.is_file() {
+        let text = std::fs::read_to_string(&txt).map_err(|e| IoError::os(&txt, e))?;
+        text.lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
+            .map(|(i, l)| {
+                let f: Vec<f64> = l
+                    .split_whitespace()
+                    .skip(1)
+                    .take(3)
+                    .filter_map(|s| s.parse().ok())
+                    .collect();
+                (f.len() == 3)
+                    .then(|| DVec3::new(f[0], f[1], f[2]))
+                    .ok_or_else(|| {
+                        IoError::format(
+                            &txt,
+                            format!("line {}", i + 1),
+                            "want POINT3D_ID X Y Z ...",
+                        )
+                    })
+            })
+            .collect()
+    } else {
+        Ok(Vec::new())
+    }
+}
+
+/// How many images the model in `dir` registered.
+pub fn registered(dir: &Path) -> Result<usize, IoError> {
+    Ok(read_model(dir)?.1.len())
+}
+
 /// OpenGL camera-to-world of a COLMAP world-to-camera pose.
 fn cam_to_world(file: &Path, r: &Registered) -> Result<DMat4, IoError> {
     let q = DQuat::from_xyzw(r.q[1], r.q[2], r.q[3], r.q[0]);
@@ -537,10 +591,16 @@ pub fn read(root: &Path, model: &Path, masks: &MaskOptions) -> Result<Listing, I
     if !test.is_empty() {
         splits.push(("test".to_string(), test));
     }
+    let points = points(model)?
+        .into_iter()
+        .filter(|p| p.is_finite())
+        .map(|p| ((p - similarity.centre) * similarity.scale).to_array())
+        .collect();
     Ok(Listing {
         splits,
         ordered_frames: Some(n),
         fps: None,
+        points,
     })
 }
 

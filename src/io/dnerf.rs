@@ -49,6 +49,8 @@ pub struct Dataset {
     pub seconds_per_unit: Option<f64>,
     /// Which files it was read from.
     pub layout: Layout,
+    /// Sparse points of the static scene, in riggs' world (a COLMAP model's; else none).
+    pub points: Vec<[f32; 3]>,
 }
 
 /// The files a dataset was read from.
@@ -156,6 +158,7 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
     }
     let mut seconds_per_unit = None;
     let mut layout = Layout::DNerf;
+    let mut points = Vec::new();
     if raw.is_empty() {
         let p = root.join("transforms.json");
         let listing = if p.exists() {
@@ -175,6 +178,7 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
             seconds_per_unit = Some(n.saturating_sub(1).max(1) as f64 / fps);
         }
         raw = listing.splits;
+        points = listing.points;
     }
     // Turned upright in f64 from the files' own digits, then rounded once: a world written
     // tilted reads back as the same cameras as the world written upright.
@@ -224,6 +228,10 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
         world,
         seconds_per_unit,
         layout,
+        points: points
+            .into_iter()
+            .map(|p| world.point(p.map(|v| v as f32)))
+            .collect(),
     })
 }
 

@@ -27,6 +27,8 @@ pub struct Listing {
     pub ordered_frames: Option<usize>,
     /// The capture's frame rate, when the file records one (`fps`).
     pub fps: Option<f64>,
+    /// Sparse points of the scene (COLMAP's), in the listing's world.
+    pub points: Vec<[f64; 3]>,
 }
 
 /// Reads `path` (a `transforms.json` in `root`).
@@ -205,6 +207,7 @@ pub fn read(root: &Path, path: &Path, masks: &MaskOptions) -> Result<Listing, Io
         splits,
         ordered_frames,
         fps,
+        points: Vec::new(),
     })
 }
 

@@ -23,6 +23,7 @@
 pub mod bench;
 mod config;
 mod dataset;
+pub mod prepare;
 mod reconstruct;
 mod rigging;
 mod surface;

@@ -1,0 +1,117 @@
+"""The real-capture path end to end: Blender films CesiumMan walking in a textured room with a
+handheld-like camera (tools/render_capture.py: an MP4, its masks, the true cameras and joints),
+`riggs prepare` turns the MP4 into a dataset with COLMAP's cameras, and those cameras are
+checked against the truth after a similarity alignment (Umeyama on the camera centres); then
+`riggs run --quick` runs on the prepared capture and on the same capture read with its true
+cameras. Bad videos get clear errors and leave nothing behind."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import TOOLS_DIR, run_riggs
+
+# At 200 px COLMAP registered 17 of the 24 frames; at 320 every one.
+FRAMES, SIZE = 24, 320
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray):
+    """Scale s, rotation R, translation t minimising |s R src + t - dst|^2."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    u, d, vt = np.linalg.svd(b.T @ a / len(src))
+    fix = np.eye(3)
+    fix[2, 2] = np.sign(np.linalg.det(u @ vt))
+    r = u @ fix @ vt
+    s = (d * np.diag(fix)).sum() / (a ** 2).sum(1).mean()
+    return s, r, md - s * r @ ms
+
+
+@pytest.fixture(scope="module")
+def capture(shared, tmp_path_factory):
+    for tool in ("ffmpeg", "colmap"):
+        if shutil.which(tool) is None:
+            pytest.fail(f"{tool} missing: run `bash tools/setup.sh`")
+    out = tmp_path_factory.mktemp("capture") / "cesium"
+    proc = subprocess.run([sys.executable, str(TOOLS_DIR / "render_capture.py"),
+                           str(shared / "data" / "gltf" / "CesiumMan.glb"), "--out", str(out),
+                           "--frames", str(FRAMES), "--size", str(SIZE)],
+                          capture_output=True, text=True, timeout=1200)
+    if proc.returncode != 0:
+        pytest.fail(f"render_capture.py failed:\n{proc.stderr[-3000:]}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def prepared(capture):
+    ds = capture.parent / "prepared"
+    proc = run_riggs("-q", "prepare", capture / "capture.mp4", "--masks", capture / "masks", "--out", ds,
+                     "--json", timeout=900)
+    return ds, json.loads(proc.stdout)
+
+
+def centres_and_rotations(transforms: dict):
+    m = np.array([f["transform_matrix"] for f in sorted(transforms["frames"], key=lambda f: f["file_path"])])
+    return m[:, :3, 3], m[:, :3, :3]
+
+
+def test_prepare_recovers_the_true_cameras(capture, prepared):
+    ds, report = prepared
+    assert report["frames"] == FRAMES and report["registered"] == FRAMES, report
+    for f in ["transforms.json", "cameras.png", "sparse/0"]:
+        assert (ds / f).exists(), f
+    truth = json.loads((capture / "transforms.json").read_text())
+    got = json.loads((ds / "transforms.json").read_text())
+    assert len(got["frames"]) == FRAMES
+    ct, rt = centres_and_rotations(truth)
+    cg, rg = centres_and_rotations(got)
+    s, r, t = umeyama(cg, ct)
+    aligned = (s * (r @ cg.T)).T + t
+    size = np.linalg.norm(ct.max(0) - ct.min(0))
+    centre_err = 100 * np.linalg.norm(aligned - ct, axis=1).max() / size
+    rot_err = max(np.degrees(np.arccos(np.clip((np.trace((r @ g).T @ q) - 1) / 2, -1, 1)))
+                  for g, q in zip(rg, rt))
+    print(f"COLMAP vs truth over {FRAMES} frames: rotation {rot_err:.3f} deg, centres {centre_err:.3f} % of the path")
+    assert rot_err < 2.0, f"rotation error {rot_err:.2f} deg"
+    assert centre_err < 2.0, f"centre error {centre_err:.2f} % of the camera path"
+    info = json.loads(run_riggs("info", ds, "--json").stdout)
+    assert info["kind"] == "nerfstudio" and info["cameras"] == FRAMES
+
+
+def test_run_on_the_prepared_capture_matches_the_true_cameras(capture, prepared, tmp_path):
+    ds, _ = prepared
+    psnr = {}
+    for name, data in [("prepared", ds), ("true", capture)]:
+        proc = run_riggs("-q", "run", data, "--out", tmp_path / name, "--quick", "--iterations", "1500",
+                         "--finetune", "200", "--json", timeout=1200)
+        m = json.loads(proc.stdout.strip().splitlines()[-1])
+        psnr[name] = m["psnr_skinned"]
+        assert m["joints"] >= 2, m
+    print(f"skinned test PSNR, prepared vs true cameras: {psnr['prepared']:.2f} / {psnr['true']:.2f} dB")
+    assert psnr["prepared"] > psnr["true"] - 2.0, psnr
+
+
+def test_bad_videos_are_clear_errors_and_leave_nothing(tmp_path):
+    if shutil.which("ffmpeg") is None or shutil.which("colmap") is None:
+        pytest.fail("ffmpeg or colmap missing: run `bash tools/setup.sh`")
+    fake = tmp_path / "notavideo.mp4"
+    fake.write_text("hello")
+    out = tmp_path / "ds"
+    proc = run_riggs("prepare", fake, "--key", "green", "--out", out, check=False)
+    assert proc.returncode != 0 and "reading the video" in proc.stderr, proc.stderr
+    assert not out.exists() and not list(tmp_path.glob(".ds*"))
+    # A flat grey video: frames come out, but COLMAP finds nothing to register.
+    flat = tmp_path / "flat.mp4"
+    subprocess.run(["ffmpeg", "-v", "error", "-f", "lavfi", "-i", "color=c=gray:s=64x64:d=1:r=10",
+                    "-pix_fmt", "yuv420p", str(flat)], check=True)
+    proc = run_riggs("prepare", flat, "--key", "green", "--out", out, check=False)
+    assert proc.returncode != 0 and "COLMAP" in proc.stderr, proc.stderr
+    assert not out.exists() and not list(tmp_path.glob(".ds*"))
+    proc = run_riggs("prepare", flat, "--out", out, check=False)
+    assert proc.returncode != 0 and "--masks" in proc.stderr and "--key" in proc.stderr, proc.stderr
