@@ -452,9 +452,8 @@ fn steps(
         let _ = std::fs::remove_dir_all(&zero);
         std::fs::rename(&model, &zero).map_err(|e| io(&zero, e))?;
     }
-    for tmp in ["colmap_masks"] {
-        let _ = std::fs::remove_dir_all(work.join(tmp));
-    }
+    // Only COLMAP needed these; the dataset keeps the model.
+    let _ = std::fs::remove_dir_all(work.join("colmap_masks"));
     let _ = std::fs::remove_file(&db);
 
     // Read back through riggs' own COLMAP reader and write the nerfstudio file it reads first.

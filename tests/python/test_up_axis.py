@@ -33,6 +33,31 @@ def cesium_run(cesium_quick_run):
     return cesium_quick_run
 
 
+def skinned_joints(glb) -> np.ndarray:
+    """Skin joint indices with a weight on some vertex of the GLB's triangle primitives."""
+    data = glb.read_bytes()
+    n = int.from_bytes(data[12:16], "little")
+    doc = json.loads(data[20:20 + n])
+    binary = data[20 + n + 8:]
+    used = set()
+    comp = {5121: np.uint8, 5123: np.uint16, 5126: np.float32}
+    def read(i):
+        a = doc["accessors"][i]
+        v = doc["bufferViews"][a["bufferView"]]
+        start = v.get("byteOffset", 0) + a.get("byteOffset", 0)
+        count = a["count"] * 4
+        dt = np.dtype(comp[a["componentType"]])
+        stride = v.get("byteStride", 4 * dt.itemsize)
+        rows = [np.frombuffer(binary, dt, 4, start + k * stride) for k in range(a["count"])]
+        return np.asarray(rows).reshape(count // 4, 4)
+    for m in doc["meshes"]:
+        for p in m["primitives"]:
+            if p.get("mode", 4) == 4 and "JOINTS_0" in p["attributes"]:
+                j, w = read(p["attributes"]["JOINTS_0"]), read(p["attributes"]["WEIGHTS_0"])
+                used.update(int(x) for x in j[w > 0])
+    return np.asarray(sorted(used))
+
+
 def test_cesium_video_is_read_z_up(cesium_run):
     _, metrics = cesium_run
     assert metrics["up"]["axis"] == "+z", metrics["up"]
@@ -57,9 +82,12 @@ def test_cesium_skeleton_stands_along_gltf_y_in_three(cesium_run, shared, tmp_pa
     assert len(keys) >= 2
     three = three_skin(glb, times, tmp_path / "three.json")
     joints = three["meshes"][0]["joint_positions"]  # (T, J, 3)
+    # The body's joints: those the mesh is skinned to. Tip joints (no weights) follow their
+    # leaf's rotation, and the head's tip leans up to 16.6 degrees at the clip's end.
+    body = skinned_joints(glb)
     dirs = []
     for f in range(len(times)):
-        near = lambda p: int(np.argmin(np.linalg.norm(joints[f] - p, axis=1)))
+        near = lambda p: body[int(np.argmin(np.linalg.norm(joints[f][body] - p, axis=1)))]
         a, b = near(heads[f, root]), near(heads[f, head])
         assert a != b, f"frame {f}: one rig joint is nearest both the pelvis and the head"
         d = joints[f, b] - joints[f, a]
