@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Measures riggs' current figures and rewrites docs/RESULTS.md from them.
 #
-#   bash tools/results.sh [--only rig,video,quick,render,export,recon,fuzz] [--rows NAMES] [--out DIR]
+#   bash tools/results.sh [--only rig,video,quick,render,export,recon,capture,fuzz] [--rows NAMES] [--out DIR]
 #
 # --rows snake,cesiumman re-measures only those rows of the video and quick sections, keeps the
 # section's stamp, and marks each row with the commit it was measured at (NAME.commit).
@@ -15,13 +15,16 @@
 #   render  riggs bench render (CPU rows; wgpu rows when an adapter is found)
 #   export  riggs bench export
 #   recon   riggs bench recon (jumpingjack, quick and default)
+#   capture tools/render_capture.py films CesiumMan (24 frames, 320 px), riggs prepare recovers
+#           the cameras (tools/capture_check.py: against the truth), riggs run --quick on the
+#           prepared capture and on its true cameras
 #   fuzz    tools/fuzz.sh all $FUZZ_SECONDS (600 unless set) per target; only when asked for
 # Default: every section but fuzz. Needs ../shared for the glTF assets, the walker's BVH and CesiumMan.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
 OUT="$ROOT/target/results"
-ONLY="rig,video,quick,render,export,recon"
+ONLY="rig,video,quick,render,export,recon,capture"
 ROWS=""
 while [[ $# -gt 0 ]]; do
   case $1 in
@@ -95,6 +98,18 @@ fi
 if want recon; then
   stamp recon "riggs bench recon --out DIR"
   "$BIN" -q bench recon --out "$OUT/recon" > "$OUT/recon/bench.txt"
+fi
+if want capture; then
+  stamp capture "tools/render_capture.py CesiumMan.glb --frames 24 --size 320; riggs prepare; riggs run --quick"
+  c="$OUT/capture"
+  rm -rf "$c/cesium" "$c/prepared" "$c/run-prepared" "$c/run-true"
+  .venv/bin/python tools/render_capture.py "$SHARED/data/gltf/CesiumMan.glb" --out "$c/cesium" --frames 24 \
+    --size 320 2>/dev/null > "$c/render.json"
+  timed "$c/prepare" "$c/prepare.json" -- "$BIN" -q prepare "$c/cesium/capture.mp4" --masks "$c/cesium/masks" \
+    --out "$c/prepared" --json
+  .venv/bin/python tools/capture_check.py "$c/cesium" "$c/prepared" > "$c/cameras.json"
+  timed "$c/run-prepared" "$c/run-prepared.json" -- "$BIN" -q run "$c/prepared" --out "$c/run-prepared" --quick --json
+  timed "$c/run-true" "$c/run-true.json" -- "$BIN" -q run "$c/cesium" --out "$c/run-true" --quick --json
 fi
 if want fuzz; then
   secs=${FUZZ_SECONDS:-600}

@@ -126,6 +126,27 @@ def fuzz_section(d: Path) -> list[str]:
     return out + [""]
 
 
+def capture_section(d: Path) -> list[str]:
+    cams = json.loads((d / "cameras.json").read_text())
+    prep = json.loads((d / "prepare.json").read_text())
+    render = json.loads((d / "render.json").read_text())
+    out = ["## A rendered handheld capture through riggs prepare", "", meta_line(d),
+           f"CesiumMan filmed in a textured room by tools/render_capture.py ({render['frames']} frames, "
+           f"{render['size']} px, {render['seconds']} s of Cycles); `riggs prepare` on its MP4 and masks: "
+           f"{prep['registered']} of {prep['frames']} frames registered by COLMAP in "
+           f"{sum(s for _, s in prep['seconds']):.1f} s. Its cameras against the true ones after a similarity "
+           f"alignment of the centres (tools/capture_check.py): rotation {cams['rotation_deg_mean']:.2f} degrees "
+           f"mean, {cams['rotation_deg_max']:.2f} max; centres {cams['centre_pct_mean']:.2f} % of the camera "
+           f"path mean, {cams['centre_pct_max']:.2f} max. `riggs run --quick` on both (CD-J2J needs the "
+           "truth's world, so only the true cameras have it):", "",
+           "| cameras | node dB | skinned dB | joints | CD-J2J | s |", "| --- | --- | --- | --- | --- | --- |"]
+    for name in ["prepared", "true"]:
+        r = json.loads((d / f"run-{name}.json").read_text().strip().splitlines()[-1])
+        out.append(f"| {name} | {num(r['psnr_nodes'])} | {num(r['psnr_skinned'])} | {r['joints']} "
+                   f"| {num(r.get('cd_j2j_pct'))} | {r['seconds']:.0f} |")
+    return out + [""]
+
+
 def readme_table(d: Path) -> list[str]:
     """The README's short table: the default preset's video runs."""
     m = json.loads((d / "meta.json").read_text())
@@ -171,6 +192,8 @@ def main() -> int:
         lines += render_section(root / "render")
     if (root / "export" / "meta.json").is_file():
         lines += text_section(root / "export", "Export", "100k splats, 50 joints x 200 frames to GLB and USDA.")
+    if (root / "capture" / "meta.json").is_file():
+        lines += capture_section(root / "capture")
     if (root / "video" / "meta.json").is_file():
         refresh_readme(Path(__file__).resolve().parent.parent / "README.md", readme_table(root / "video"))
     if (root / "fuzz" / "meta.json").is_file():

@@ -12,25 +12,15 @@ import shutil
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from conftest import TOOLS_DIR, run_riggs
 
+sys.path.insert(0, str(TOOLS_DIR))
+from capture_check import compare, poses  # noqa: E402  (tools/ is not a package)
+
 # At 200 px COLMAP registered 17 of the 24 frames; at 320 every one.
 FRAMES, SIZE = 24, 320
-
-
-def umeyama(src: np.ndarray, dst: np.ndarray):
-    """Scale s, rotation R, translation t minimising |s R src + t - dst|^2."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    u, d, vt = np.linalg.svd(b.T @ a / len(src))
-    fix = np.eye(3)
-    fix[2, 2] = np.sign(np.linalg.det(u @ vt))
-    r = u @ fix @ vt
-    s = (d * np.diag(fix)).sum() / (a ** 2).sum(1).mean()
-    return s, r, md - s * r @ ms
 
 
 @pytest.fixture(scope="module")
@@ -56,11 +46,6 @@ def prepared(capture):
     return ds, json.loads(proc.stdout)
 
 
-def centres_and_rotations(transforms: dict):
-    m = np.array([f["transform_matrix"] for f in sorted(transforms["frames"], key=lambda f: f["file_path"])])
-    return m[:, :3, 3], m[:, :3, :3]
-
-
 def test_prepare_recovers_the_true_cameras(capture, prepared):
     ds, report = prepared
     assert report["frames"] == FRAMES and report["registered"] == FRAMES, report
@@ -69,14 +54,9 @@ def test_prepare_recovers_the_true_cameras(capture, prepared):
     truth = json.loads((capture / "transforms.json").read_text())
     got = json.loads((ds / "transforms.json").read_text())
     assert len(got["frames"]) == FRAMES
-    ct, rt = centres_and_rotations(truth)
-    cg, rg = centres_and_rotations(got)
-    s, r, t = umeyama(cg, ct)
-    aligned = (s * (r @ cg.T)).T + t
-    size = np.linalg.norm(ct.max(0) - ct.min(0))
-    centre_err = 100 * np.linalg.norm(aligned - ct, axis=1).max() / size
-    rot_err = max(np.degrees(np.arccos(np.clip((np.trace((r @ g).T @ q) - 1) / 2, -1, 1)))
-                  for g, q in zip(rg, rt))
+    c = compare(poses(truth), poses(got))
+    assert c["frames"] == FRAMES
+    rot_err, centre_err = c["rotation_deg_max"], c["centre_pct_max"]
     print(f"COLMAP vs truth over {FRAMES} frames: rotation {rot_err:.3f} deg, centres {centre_err:.3f} % of the path")
     # COLMAP calibrates the focal length itself (266 px for the true 277 at 320 px over this
     # 110-degree arc) and the poses absorb it: 4.8 degrees, 2.0 % measured. Guards, not goals.

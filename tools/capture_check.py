@@ -1,0 +1,67 @@
+"""How well COLMAP (through `riggs prepare`) recovered a rendered capture's cameras: the
+prepared dataset's camera centres aligned to the true ones by a similarity (Umeyama), then the
+largest rotation error in degrees and the largest centre error in % of the true camera path's
+extent, over frames matched by file name.
+
+    .venv/bin/python tools/capture_check.py CAPTURE_DIR PREPARED_DIR
+
+CAPTURE_DIR is what tools/render_capture.py wrote (its transforms.json holds the true cameras);
+PREPARED_DIR what `riggs prepare` wrote. Prints one JSON object.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray):
+    """Scale s, rotation R, translation t minimising |s R src + t - dst|^2."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    u, d, vt = np.linalg.svd(b.T @ a / len(src))
+    fix = np.eye(3)
+    fix[2, 2] = np.sign(np.linalg.det(u @ vt))
+    r = u @ fix @ vt
+    s = (d * np.diag(fix)).sum() / (a ** 2).sum(1).mean()
+    return s, r, md - s * r @ ms
+
+
+def poses(transforms: dict) -> dict:
+    """File name -> (centre, rotation) of each frame."""
+    out = {}
+    for f in transforms["frames"]:
+        m = np.asarray(f["transform_matrix"], dtype=np.float64)
+        out[Path(f["file_path"]).name] = (m[:3, 3], m[:3, :3])
+    return out
+
+
+def compare(truth: dict, got: dict) -> dict:
+    names = sorted(set(truth) & set(got))
+    ct = np.array([truth[n][0] for n in names])
+    cg = np.array([got[n][0] for n in names])
+    s, r, t = umeyama(cg, ct)
+    aligned = (s * (r @ cg.T)).T + t
+    extent = np.linalg.norm(ct.max(0) - ct.min(0))
+    rot = [np.degrees(np.arccos(np.clip((np.trace((r @ got[n][1]).T @ truth[n][1]) - 1) / 2, -1, 1)))
+           for n in names]
+    return {"frames": len(names), "rotation_deg_max": float(max(rot)), "rotation_deg_mean": float(np.mean(rot)),
+            "centre_pct_max": float(100 * np.linalg.norm(aligned - ct, axis=1).max() / extent),
+            "centre_pct_mean": float(100 * np.linalg.norm(aligned - ct, axis=1).mean() / extent)}
+
+
+def main() -> int:
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    cap, prep = Path(sys.argv[1]), Path(sys.argv[2])
+    truth = poses(json.loads((cap / "transforms.json").read_text()))
+    got = poses(json.loads((prep / "transforms.json").read_text()))
+    print(json.dumps(compare(truth, got)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
