@@ -129,7 +129,8 @@ def fuzz_section(d: Path) -> list[str]:
 def capture_section(d: Path) -> list[str]:
     cams = json.loads((d / "cameras.json").read_text())
     prep = json.loads((d / "prepare.json").read_text())
-    render = json.loads((d / "render.json").read_text())
+    # Blender logs to stdout too: the script's report is the last line.
+    render = json.loads((d / "render.json").read_text().strip().splitlines()[-1])
     out = ["## A rendered handheld capture through riggs prepare", "", meta_line(d),
            f"CesiumMan filmed in a textured room by tools/render_capture.py ({render['frames']} frames, "
            f"{render['size']} px, {render['seconds']} s of Cycles); `riggs prepare` on its MP4 and masks: "
