@@ -28,6 +28,11 @@ fn video(dir: &Path, frames: usize, size: u32) {
     riggs::synth::write(dir, &c, &opt, &riggs::progress::silent).unwrap();
 }
 
+/// A JSON file the test wrote or converted.
+fn json_file(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 fn recon() -> ReconConfig {
     let mut r = ReconConfig::preset(Preset::Quick);
     r.max_side = 0;
@@ -65,10 +70,7 @@ fn to_nerfstudio_as(src: &Path, dst: &Path, way: MaskWay, ext: &str) {
     let mut lists: Vec<(&str, Vec<String>)> = Vec::new();
     let mut intr = None;
     for split in ["train", "test"] {
-        let t: Value = serde_json::from_str(
-            &std::fs::read_to_string(src.join(format!("transforms_{split}.json"))).unwrap(),
-        )
-        .unwrap();
+        let t: Value = json_file(&src.join(format!("transforms_{split}.json")));
         let mut names = Vec::new();
         for (i, f) in t["frames"].as_array().unwrap().iter().enumerate() {
             let rel = f["file_path"].as_str().unwrap();
@@ -245,9 +247,7 @@ fn frame_order_times_the_frame_rate_and_the_held_out_split() {
     let dst = root.join("ns");
     to_nerfstudio(&orig, &dst, MaskWay::Folder);
     // No times, no split lists, frames listed out of order with unpadded numbers.
-    let mut doc: Value =
-        serde_json::from_str(&std::fs::read_to_string(dst.join("transforms.json")).unwrap())
-            .unwrap();
+    let mut doc: Value = json_file(&dst.join("transforms.json"));
     let mut frames: Vec<Value> = doc["frames"].as_array().unwrap().clone();
     for (k, f) in frames.iter_mut().enumerate() {
         f.as_object_mut().unwrap().remove("time");
@@ -312,9 +312,7 @@ fn a_distorted_lens_is_undone_on_load() {
     video(&orig, 4, 96);
     let dst = root.join("ns");
     to_nerfstudio(&orig, &dst, MaskWay::Folder);
-    let mut doc: Value =
-        serde_json::from_str(&std::fs::read_to_string(dst.join("transforms.json")).unwrap())
-            .unwrap();
+    let mut doc: Value = json_file(&dst.join("transforms.json"));
     let (f, cx, cy) = (
         doc["fl_x"].as_f64().unwrap(),
         doc["cx"].as_f64().unwrap(),
@@ -463,9 +461,7 @@ fn to_colmap(src: &Path, dst: &Path, binary: bool) {
     std::fs::create_dir_all(dst.join("images")).unwrap();
     std::fs::create_dir_all(dst.join("masks")).unwrap();
     std::fs::create_dir_all(dst.join("sparse/0")).unwrap();
-    let t: Value =
-        serde_json::from_str(&std::fs::read_to_string(src.join("transforms_train.json")).unwrap())
-            .unwrap();
+    let t: Value = json_file(&src.join("transforms_train.json"));
     let (turn, scale, shift) = (
         DQuat::from_euler(glam::EulerRot::XYZ, 0.4, -1.1, 0.7),
         3.7,

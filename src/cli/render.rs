@@ -54,14 +54,7 @@ pub struct Args {
 }
 
 fn parse_xyz(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>().map_err(|e| format!("{t:?}: {e}")))
-        .collect::<Result<_, _>>()?;
-    match v[..] {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
-        _ => Err(format!("{s:?}: want three finite numbers like 0,1,3")),
-    }
+    three(s, f32::is_finite, "three finite numbers like 0,1,3")
 }
 
 /// The Gaussians to draw: a PLY as it is, a glTF's splats posed at `time` of `clip`.
@@ -104,13 +97,22 @@ fn load(a: &Args) -> anyhow::Result<riggs::scene::Gaussians> {
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
+    three(
+        s,
+        |c| (0.0..=1.0).contains(&c),
+        "three numbers in [0, 1] like 1,1,1",
+    )
+}
+
+/// `a,b,c` as three numbers that each pass `ok`; else an error saying it wants `want`.
+fn three(s: &str, ok: fn(f32) -> bool, want: &str) -> Result<[f32; 3], String> {
     let v: Vec<f32> = s
         .split(',')
         .map(|t| t.trim().parse::<f32>().map_err(|e| format!("{t:?}: {e}")))
         .collect::<Result<_, _>>()?;
     match v[..] {
-        [r, g, b] if v.iter().all(|c| (0.0..=1.0).contains(c)) => Ok([r, g, b]),
-        _ => Err(format!("{s:?}: want three numbers in [0, 1] like 1,1,1")),
+        [a, b, c] if v.iter().all(|x| ok(*x)) => Ok([a, b, c]),
+        _ => Err(format!("{s:?}: want {want}")),
     }
 }
 

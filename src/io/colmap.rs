@@ -135,18 +135,24 @@ fn camera_model(
 
 /// The parameter count of a model riggs reads; others are an error naming them.
 fn supported(file: &Path, place: &str, model: &str) -> Result<usize, IoError> {
-    match model {
-        "SIMPLE_PINHOLE" => Ok(3),
-        "PINHOLE" | "SIMPLE_RADIAL" => Ok(4),
-        "RADIAL" => Ok(5),
-        "OPENCV" | "OPENCV_FISHEYE" => Ok(8),
-        other => Err(IoError::format(
-            file,
-            place,
-            format!("camera model {other} has no closed-form undistortion riggs reads (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, OPENCV_FISHEYE)"),
-        )),
-    }
+    let read = &MODELS[..READ_MODELS];
+    read.iter()
+        .position(|m| *m == model)
+        .map(|i| MODEL_PARAMS[i])
+        .ok_or_else(|| {
+            IoError::format(
+                file,
+                place,
+                format!(
+                    "camera model {model} has no closed-form undistortion riggs reads ({})",
+                    read.join(", ")
+                ),
+            )
+        })
 }
+
+/// The models riggs reads: the first of [`MODELS`].
+const READ_MODELS: usize = 6;
 
 /// COLMAP's model ids, in its own order.
 const MODELS: [&str; 11] = [

@@ -242,18 +242,8 @@ fn read_split(
     path: &Path,
     masks: &MaskOptions,
 ) -> Result<Vec<(Frame, glam::DMat4)>, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
-    let json: Value = serde_json::from_str(&text).map_err(|e| {
-        IoError::format(
-            path,
-            format!("line {} column {}", e.line(), e.column()),
-            e.to_string(),
-        )
-    })?;
-    let frames = json
-        .get("frames")
-        .and_then(Value::as_array)
-        .ok_or_else(|| IoError::format(path, "frames", "missing or not an array"))?;
+    let json = read_json(path)?;
+    let frames = frames_of(&json, path)?;
     let ax = json
         .get("camera_angle_x")
         .and_then(Value::as_f64)
@@ -313,6 +303,25 @@ fn read_split(
         ));
     }
     Ok(out)
+}
+
+/// A transforms file's JSON; a syntax error names its line and column.
+pub(super) fn read_json(path: &Path) -> Result<Value, IoError> {
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
+    serde_json::from_str(&text).map_err(|e| {
+        IoError::format(
+            path,
+            format!("line {} column {}", e.line(), e.column()),
+            e.to_string(),
+        )
+    })
+}
+
+/// The `frames` array of a transforms file.
+pub(super) fn frames_of<'j>(json: &'j Value, path: &Path) -> Result<&'j Vec<Value>, IoError> {
+    json.get("frames")
+        .and_then(Value::as_array)
+        .ok_or_else(|| IoError::format(path, "frames", "missing or not an array"))
 }
 
 /// Resolves a frame's `file_path` inside `root`, refusing paths that leave it.
@@ -406,40 +415,27 @@ pub(super) fn image_size(path: &Path) -> Result<(u32, u32), IoError> {
 /// Decodes an RGBA image; an image without an alpha channel is an error (riggs needs the
 /// silhouette).
 pub fn load_image(path: &Path) -> Result<RgbaImage, IoError> {
-    image_size(path)?;
-    let img = super::masks::decode_checked(path)?;
-    if !img.1 {
-        return Err(IoError::format(path, "pixels", "the image has no alpha channel; riggs needs RGBA frames with the object's mask in alpha"));
-    }
-    Ok(to_rgba(img.0))
+    Ok(to_rgba(decode_masked(path, &Mask::Alpha)?))
 }
 
 /// Decodes a frame with its mask as alpha and its lens distortion removed.
 pub fn load_frame(f: &Frame) -> Result<RgbaImage, IoError> {
-    if f.mask == Mask::Alpha {
-        let img = load_image(&f.image)?;
-        return Ok(match f.lens {
-            None => img,
-            Some(lens) => {
-                let raw = image::Rgba32FImage::from_raw(
-                    img.width,
-                    img.height,
-                    img.pixels.into_iter().flatten().collect(),
-                )
-                .ok_or_else(|| {
-                    IoError::format(&f.image, "pixels", "pixel count does not match the size")
-                })?;
-                to_rgba(undistorted(&raw, f, lens))
-            }
-        });
-    }
-    image_size(&f.image)?;
-    let (mut img, _) = super::masks::decode_checked(&f.image)?;
-    super::masks::apply(&mut img, &f.image, &f.mask)?;
+    let img = decode_masked(&f.image, &f.mask)?;
     Ok(to_rgba(match f.lens {
         None => img,
         Some(lens) => undistorted(&img, f, lens),
     }))
+}
+
+/// Decodes `path` with `mask` written into its alpha; `Mask::Alpha` needs a file with alpha.
+fn decode_masked(path: &Path, mask: &Mask) -> Result<image::Rgba32FImage, IoError> {
+    image_size(path)?;
+    let (mut img, has_alpha) = super::masks::decode_checked(path)?;
+    if *mask == Mask::Alpha && !has_alpha {
+        return Err(IoError::format(path, "pixels", "the image has no alpha channel; riggs needs RGBA frames with the object's mask in alpha"));
+    }
+    super::masks::apply(&mut img, path, mask)?;
+    Ok(img)
 }
 
 fn undistorted(img: &image::Rgba32FImage, f: &Frame, lens: Distortion) -> image::Rgba32FImage {

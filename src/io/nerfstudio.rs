@@ -6,7 +6,7 @@
 //! 8th frame is held out for testing), and time from a per-frame `time` in [0, 1] (else the
 //! frames' order, their file names sorted naturally).
 
-use super::dnerf::{image_size, read_matrix, resolve_image, Frame};
+use super::dnerf::{frames_of, image_size, read_json, read_matrix, resolve_image, Frame};
 use super::lens::Distortion;
 use super::masks::{mask_for, MaskOptions};
 use super::IoError;
@@ -33,18 +33,8 @@ pub struct Listing {
 
 /// Reads `path` (a `transforms.json` in `root`).
 pub fn read(root: &Path, path: &Path, masks: &MaskOptions) -> Result<Listing, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
-    let json: Value = serde_json::from_str(&text).map_err(|e| {
-        IoError::format(
-            path,
-            format!("line {} column {}", e.line(), e.column()),
-            e.to_string(),
-        )
-    })?;
-    let frames = json
-        .get("frames")
-        .and_then(Value::as_array)
-        .ok_or_else(|| IoError::format(path, "frames", "missing or not an array"))?;
+    let json = read_json(path)?;
+    let frames = frames_of(&json, path)?;
     if frames.is_empty() {
         return Err(IoError::format(path, "frames", "the file lists no frames"));
     }
