@@ -1,9 +1,9 @@
-//! Tip joints at the ends of the leaf bones. A leaf joint is its bone's pivot, and the part
-//! that bone moves reaches past it (a forearm past the elbow, a foot past the ankle); glTF
-//! has no bone tails, so without a tip the skeleton stops at the last pivot, short of the
-//! hand or the toes the capture shows. The tip is where the bone's own elements end: the mean
-//! rest position of the farthest tenth of the elements it moves most, measured from its pivot.
-//! Tips carry no weights and do not turn, so the skinning and the fit are unchanged.
+//! Tip joints past the ends of the leaf bones. A bone turns about its parent joint and ends at
+//! its own, and from video a leaf bone ends where the limb's last control node was, often short
+//! of the hand or the toes its Gaussians show (the exporter's end joint sits at that same
+//! point). The tip is where the bone's own elements end: the mean rest position of the
+//! farthest tenth of the elements it moves most, measured from the leaf joint. Tips carry no
+//! weights and do not turn, so the skinning and the fit are unchanged.
 
 use super::fit::{Bones, Pose, Weights};
 use glam::{DQuat, DVec3};
