@@ -2,7 +2,12 @@
 # Runs one of riggs' libFuzzer targets (fuzz/fuzz_targets/) for a number of seconds, or every
 # target in turn with `all`.
 #
-#   bash tools/fuzz.sh TARGET|all SECONDS
+#   bash tools/fuzz.sh [--record] [--prebuilt] TARGET|all SECONDS
+#
+# --record appends each run's figures, with the commit, CPU and date, to docs/fuzz_runs.jsonl
+# (checked in: the long runs add up over sessions toward each target's total; tools/results_md.py
+# totals them in docs/RESULTS.md). --prebuilt runs the target binaries cargo-fuzz last built
+# instead of rebuilding, so a long run can go on beside other cargo builds.
 #
 # Needs the nightly toolchain and cargo-fuzz (tools/setup.sh installs cargo-fuzz). The corpus
 # lives in fuzz/corpus/TARGET (git-ignored), seeded on first use from files riggs writes itself
@@ -16,7 +21,16 @@ set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
 TARGETS="gltf gaussian_ply mesh_ply obj bvh dnerf nerfstudio colmap ground_truth rig_folder frame_image"
-[[ $# -eq 2 ]] || { echo "usage: tools/fuzz.sh TARGET|all SECONDS (targets: $TARGETS)" >&2; exit 2; }
+RECORD=0 PREBUILT=0
+while [[ $# -gt 0 && $1 == --* ]]; do
+  case $1 in
+    --record) RECORD=1 ;;
+    --prebuilt) PREBUILT=1 ;;
+    *) echo "fuzz.sh: unknown option $1" >&2; exit 2 ;;
+  esac
+  shift
+done
+[[ $# -eq 2 ]] || { echo "usage: tools/fuzz.sh [--record] [--prebuilt] TARGET|all SECONDS (targets: $TARGETS)" >&2; exit 2; }
 WHICH=$1 SECONDS_EACH=$2
 [[ $WHICH == all ]] && WHICH=$TARGETS
 for t in $WHICH; do
@@ -27,6 +41,8 @@ SHARED="$ROOT/../shared/data"
 SEEDS="$ROOT/target/fuzz/seeds"
 STATS="$ROOT/target/fuzz"
 mkdir -p "$STATS"
+COMMIT=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- src exporters fuzz/src fuzz/fuzz_targets Cargo.lock || echo "+dirty")
+CPU=$(lscpu | sed -n 's/^Model name: *//p' | head -1)
 
 make_seeds() {
   # What riggs itself writes, from a tiny synthetic video (16 px, 4 frames).
@@ -98,12 +114,21 @@ for t in $WHICH; do
   log="$STATS/$t.log"
   echo "fuzz.sh: $t for $SECONDS_EACH s"
   set +e
-  # shellcheck disable=SC2046
-  (cd fuzz && cargo +nightly fuzz run "$t" "corpus/$t" -- \
-    -max_total_time="$SECONDS_EACH" -timeout=1 -rss_limit_mb=2048 -malloc_limit_mb=2048 \
-    -print_final_stats=1 -artifact_prefix="artifacts/$t/" $(dict_of "$t")) \
-    > "$log" 2>&1
+  flags=(-max_total_time="$SECONDS_EACH" -timeout=1 -rss_limit_mb=2048 -malloc_limit_mb=2048
+    -print_final_stats=1 -artifact_prefix="artifacts/$t/")
+  # shellcheck disable=SC2207
+  flags+=($(dict_of "$t"))
+  if [[ $PREBUILT -eq 1 ]]; then
+    bin="target/x86_64-unknown-linux-gnu/release/$t"
+    [[ -x "fuzz/$bin" ]] || { echo "fuzz.sh: --prebuilt but fuzz/$bin is not built" >&2; exit 2; }
+    built_at=$(cat "fuzz/target/.built-$t" 2>/dev/null || echo unknown)
+    (cd fuzz && "./$bin" "corpus/$t" "${flags[@]}") > "$log" 2>&1
+  else
+    built_at=$COMMIT
+    (cd fuzz && cargo +nightly fuzz run "$t" "corpus/$t" -- "${flags[@]}") > "$log" 2>&1
+  fi
   rc=$?
+  [[ $PREBUILT -eq 1 ]] || echo "$COMMIT" > "fuzz/target/.built-$t"
   set -e
   runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
   cov=$(grep -oE 'cov: [0-9]+' "$log" | tail -1 | grep -oE '[0-9]+' || true)
@@ -113,6 +138,11 @@ for t in $WHICH; do
   printf '{"target": "%s", "seconds": %s, "executions": %s, "coverage": %s, "features": %s, "corpus": %s, "artifacts": %s, "exit": %s}\n' \
     "$t" "$SECONDS_EACH" "${runs:-0}" "${cov:-0}" "${ft:-0}" "$corpus" "$crashes" "$rc" > "$STATS/$t.json"
   cat "$STATS/$t.json"
+  if [[ $RECORD -eq 1 ]]; then
+    printf '{"target": "%s", "commit": "%s", "cpu": "%s", "date": "%s", "seconds": %s, "executions": %s, "coverage": %s, "corpus": %s, "found": %s}\n' \
+      "$t" "$built_at" "$CPU" "$(date -u +%Y-%m-%dT%H:%MZ)" "$SECONDS_EACH" "${runs:-0}" "${cov:-0}" "$corpus" "$crashes" \
+      >> docs/fuzz_runs.jsonl
+  fi
   if [[ $rc -ne 0 ]]; then
     failed+=("$t")
     grep -E 'ERROR|panicked|SUMMARY' "$log" | head -5 >&2 || true

@@ -126,6 +126,30 @@ def fuzz_section(d: Path) -> list[str]:
     return out + [""]
 
 
+def fuzz_totals_section(runs: Path) -> list[str]:
+    """Every recorded run (tools/fuzz.sh --record) summed per target: the long runs add up."""
+    rows = [json.loads(line) for line in runs.read_text().splitlines() if line.strip()]
+    by: dict[str, list[dict]] = {}
+    for r in rows:
+        by.setdefault(r["target"], []).append(r)
+    out = ["## Fuzzing, every recorded run", "",
+           f"All runs in `docs/fuzz_runs.jsonl` ({len(rows)} runs, {rows[0]['date'][:10]} to {rows[-1]['date'][:10]}, "
+           f"{', '.join(sorted({r['cpu'] for r in rows}))}), summed per target; each run went on from the corpus the "
+           "last one left. Goal per target: 10 million executions or one hour in total, nothing found open. "
+           "Coverage and corpus: the latest run's.", "",
+           "| target | runs | seconds | executions | commits | coverage | corpus | found |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for t in sorted(by):
+        rs = by[t]
+        secs = sum(r["seconds"] for r in rs)
+        execs = sum(r["executions"] for r in rs)
+        commits = ", ".join(dict.fromkeys(f"`{r['commit']}`" for r in rs))
+        met = " (goal met)" if secs >= 3600 or execs >= 10_000_000 else ""
+        out.append(f"| {t} | {len(rs)} | {secs:,}{met} | {execs:,} | {commits} | {rs[-1]['coverage']} "
+                   f"| {rs[-1]['corpus']} | {sum(r['found'] for r in rs)} |")
+    return out + [""]
+
+
 def capture_section(d: Path) -> list[str]:
     cams = json.loads((d / "cameras.json").read_text())
     prep = json.loads((d / "prepare.json").read_text())
@@ -199,6 +223,9 @@ def main() -> int:
         refresh_readme(Path(__file__).resolve().parent.parent / "README.md", readme_table(root / "video"))
     if (root / "fuzz" / "meta.json").is_file():
         lines += fuzz_section(root / "fuzz")
+    runs = Path(__file__).resolve().parent.parent / "docs" / "fuzz_runs.jsonl"
+    if runs.is_file():
+        lines += fuzz_totals_section(runs)
     print("\n".join(lines))
     return 0
 
