@@ -159,6 +159,24 @@ fn compare(a: &[riggs::recon::data::View], b: &[riggs::recon::data::View]) -> (f
     (px, cam)
 }
 
+/// `l`'s views with their cameras moved back out of the reader's placement (object at the
+/// origin, unit radius) into the file's world, turned upright as the cameras were.
+fn unplaced(l: &Loaded) -> Vec<riggs::recon::data::View> {
+    let (c, s) = (l.placement.centre, l.placement.scale);
+    let c = glam::DVec3::from(l.world.point(c.as_vec3().to_array()).map(f64::from));
+    l.train
+        .iter()
+        .map(|v| {
+            let mut v = v.clone();
+            let m = v.camera.cam_to_world.as_dmat4();
+            let mut back = m;
+            back.w_axis = (m.w_axis.truncate() / s + c).extend(1.0);
+            v.camera.cam_to_world = back.as_mat4();
+            v
+        })
+        .collect()
+}
+
 #[test]
 fn nerfstudio_copies_load_the_views_of_the_d_nerf_original() {
     let root = tmp("same");
@@ -192,8 +210,15 @@ fn nerfstudio_copies_load_the_views_of_the_d_nerf_original() {
         let dst = root.join(name);
         to_nerfstudio(&orig, &dst, way);
         let got = loaded(&dst, opts);
-        let (px, cam) = compare(&base.train, &got.train);
+        // The reader moves the object to the origin at unit radius; a capture app's file is
+        // in metres, so the asset is exported at the file's size.
+        let s = got.placement.scale;
+        assert!(s > 0.1 && s < 10.0, "{name}: placement scale {s}");
+        assert_eq!(got.metres_per_unit, Some(1.0 / s), "{name}");
+        assert_eq!(base.metres_per_unit, Some(1.0), "{name}");
+        let (_, cam) = compare(&base.train, &unplaced(&got));
         assert!(cam < 1e-4, "{name}: cameras differ by {cam}");
+        let (px, _) = compare(&base.train, &got.train);
         assert!(px <= tol, "{name}: train views differ by {px}");
         let (px, _) = compare(&base.test, &got.test);
         assert!(px <= tol, "{name}: test views differ by {px}");
@@ -376,6 +401,53 @@ fn a_distorted_lens_is_undone_on_load() {
         undone > 0.9 && undone > kept + 0.02,
         "IoU undistorted {undone:.3}, as distorted {kept:.3}"
     );
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn applied_transform_brings_the_sparse_points_into_the_frames_world() {
+    let root = tmp("applied");
+    let orig = root.join("dnerf");
+    video(&orig, 4, 32);
+    let dst = root.join("ns");
+    to_nerfstudio(&orig, &dst, MaskWay::Folder);
+    let plain = dnerf::read_with(&dst, &DatasetOptions::default()).unwrap();
+    assert!(plain.points.is_empty() && plain.metres_per_unit.is_some());
+    assert!(plain.units().contains("metres"), "{}", plain.units());
+    // Points in COLMAP's world, and the axis swap ns-process-data records as applied_transform:
+    // (x, y, z) -> (y, x, -z).
+    let colmap_pts = [[0.5f64, -0.25, 1.0], [-1.0, 0.0, 0.125]];
+    let mut ply = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty double x\nproperty double y\nproperty double z\nend_header\n",
+        colmap_pts.len()
+    );
+    for p in colmap_pts {
+        ply += &format!("{} {} {}\n", p[0], p[1], p[2]);
+    }
+    std::fs::write(dst.join("sparse_pc.ply"), ply).unwrap();
+    let path = dst.join("transforms.json");
+    let mut doc = json_file(&path);
+    doc["applied_transform"] = json!([[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, -1, 0]]);
+    doc["ply_file_path"] = json!("sparse_pc.ply");
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let ds = dnerf::read_with(&dst, &DatasetOptions::default()).unwrap();
+    // A file that came through COLMAP is in arbitrary units.
+    assert_eq!(ds.metres_per_unit, None);
+    assert!(ds.units().contains("arbitrary"), "{}", ds.units());
+    assert_eq!(ds.points.len(), 2);
+    for (got, p) in ds.points.iter().zip(colmap_pts) {
+        let frames_world = glam::DVec3::new(p[1], p[0], -p[2]);
+        let want = ds
+            .world
+            .point(ds.placement.point(frames_world).as_vec3().to_array());
+        let d = glam::Vec3::from(*got).distance(glam::Vec3::from(want));
+        assert!(d < 1e-5, "{got:?} vs {want:?}");
+    }
+    // A malformed transform is named.
+    doc["applied_transform"] = json!([[0, 1, 0], [1, 0, 0]]);
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let e = error_of(&dst, &DatasetOptions::default());
+    assert!(e.contains("applied_transform") && e.contains("3x4"), "{e}");
     std::fs::remove_dir_all(&root).unwrap();
 }
 
@@ -577,6 +649,7 @@ fn a_colmap_model_in_an_arbitrary_world_loads_the_same_views_up_to_a_similarity(
         to_colmap(&orig, &dst, binary);
         let got = loaded(&dst, MaskOptions::default());
         assert_eq!(got.train.len(), base.train.len());
+        assert_eq!(got.metres_per_unit, None, "COLMAP's scale is arbitrary");
         let (px, _) = compare(&base.train, &got.train);
         assert!(px <= 1.5 / 255.0, "binary {binary}: views differ by {px}");
         // Intrinsics are the same; poses differ by one similarity: the relative rotations

@@ -46,6 +46,11 @@ fn the_pipeline_runs_in_process_and_reports() {
     assert_eq!(report.up["axis"], "+y");
     assert_eq!(report.finetune.iterations, 10);
     assert!(report.export.keys_after > 0);
+    // A D-NeRF file's unit is taken as a metre: written at scale 1.
+    assert_eq!(
+        (report.export_scale, report.metres_per_unit),
+        (1.0, Some(1.0))
+    );
     for f in [
         "asset.glb",
         "asset.usda",
@@ -93,6 +98,82 @@ fn the_pipeline_runs_in_process_and_reports() {
             "{step} never finished"
         );
     }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The D-NeRF dataset `src` as a nerfstudio `transforms.json` in `dst` whose world is `k`
+/// times larger (as a capture app in metres would write it), the RGBA frames shared.
+fn as_metric_nerfstudio(src: &Path, dst: &Path, k: f64) {
+    let mut frames = Vec::new();
+    let mut lists = serde_json::Map::new();
+    let mut fl = 0.0;
+    for split in ["train", "test"] {
+        let t: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(src.join(format!("transforms_{split}.json"))).unwrap(),
+        )
+        .unwrap();
+        fl = 16.0 / (t["camera_angle_x"].as_f64().unwrap() / 2.0).tan();
+        let mut names = Vec::new();
+        for f in t["frames"].as_array().unwrap() {
+            let rel = format!("{}.png", f["file_path"].as_str().unwrap());
+            let mut m = f["transform_matrix"].clone();
+            for r in 0..3 {
+                m[r][3] = serde_json::json!(m[r][3].as_f64().unwrap() * k);
+            }
+            std::fs::create_dir_all(dst.join(&rel).parent().unwrap()).unwrap();
+            std::fs::copy(src.join(&rel), dst.join(&rel)).unwrap();
+            frames.push(
+                serde_json::json!({"file_path": rel, "time": f["time"], "transform_matrix": m}),
+            );
+            names.push(serde_json::json!(rel));
+        }
+        lists.insert(format!("{split}_filenames"), names.into());
+    }
+    let mut doc = serde_json::json!({"fl_x": fl, "fl_y": fl, "cx": 16, "cy": 16, "w": 32, "h": 32, "frames": frames});
+    doc.as_object_mut().unwrap().extend(lists);
+    std::fs::write(dst.join("transforms.json"), doc.to_string()).unwrap();
+}
+
+/// The uniform scale of the GLB's root node (1 when it has none).
+fn glb_root_scale(path: &Path) -> f64 {
+    let b = std::fs::read(path).unwrap();
+    let len = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
+    let doc: serde_json::Value = serde_json::from_slice(&b[20..20 + len]).unwrap();
+    let root = doc["scenes"][0]["nodes"][0].as_u64().unwrap() as usize;
+    doc["nodes"][root]["scale"][0].as_f64().unwrap_or(1.0)
+}
+
+#[test]
+fn a_metric_capture_is_exported_at_its_own_size() {
+    let root = tmp("metric");
+    let data = root.join("data");
+    small_video(&data);
+    let metric = root.join("metric");
+    as_metric_nerfstudio(&data, &metric, 2.5);
+    let cfg = tiny();
+    let base = run(&data, &root.join("base"), &cfg, &riggs::progress::silent).unwrap();
+    let out = root.join("out");
+    let r = run(&metric, &out, &cfg, &riggs::progress::silent).unwrap();
+    let m = r.metres_per_unit.expect("a capture app's file is metric");
+    assert_eq!(r.export_scale as f64, m as f32 as f64);
+    assert!((glb_root_scale(&out.join("asset.glb")) - m).abs() < 1e-6 * m);
+    assert_eq!(glb_root_scale(&root.join("base/asset.glb")), 1.0);
+    // The reader moved the object to unit radius; undone, the rig's extent in metres is the
+    // 2.5x larger world's, whatever the normalisation's own scale.
+    let extent = |r: &riggs::pipeline::RunReport| r.rig.diagonal;
+    let ratio = extent(&r) * m / extent(&base);
+    assert!((ratio / 2.5 - 1.0).abs() < 0.25, "extent ratio {ratio}");
+    // --scale replaces the capture's own.
+    let mut fixed = cfg.clone();
+    fixed.scale = Some(0.01);
+    let r = run(
+        &metric,
+        &root.join("fixed"),
+        &fixed,
+        &riggs::progress::silent,
+    )
+    .unwrap();
+    assert_eq!(r.export_scale, 0.01);
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -4,7 +4,7 @@
 #
 #   bash tools/fuzz.sh [--record] [--prebuilt] TARGET|all SECONDS
 #
-# --record appends each run's figures, with the commit, CPU and date, to docs/fuzz_runs.jsonl
+# --record appends each run's figures (seconds as it ran: an interrupted run counts what it did), with the commit, CPU and date, to docs/fuzz_runs.jsonl
 # (checked in: the long runs add up over sessions toward each target's total; tools/results_md.py
 # totals them in docs/RESULTS.md). --prebuilt runs the target binaries cargo-fuzz last built
 # instead of rebuilding, so a long run can go on beside other cargo builds.
@@ -118,6 +118,7 @@ for t in $WHICH; do
     -print_final_stats=1 -artifact_prefix="artifacts/$t/")
   # shellcheck disable=SC2207
   flags+=($(dict_of "$t"))
+  started=$(date +%s)
   if [[ $PREBUILT -eq 1 ]]; then
     bin="target/x86_64-unknown-linux-gnu/release/$t"
     [[ -x "fuzz/$bin" ]] || { echo "fuzz.sh: --prebuilt but fuzz/$bin is not built" >&2; exit 2; }
@@ -128,6 +129,7 @@ for t in $WHICH; do
     (cd fuzz && cargo +nightly fuzz run "$t" "corpus/$t" -- "${flags[@]}") > "$log" 2>&1
   fi
   rc=$?
+  ran=$(( $(date +%s) - started ))
   [[ $PREBUILT -eq 1 ]] || echo "$COMMIT" > "fuzz/target/.built-$t"
   set -e
   runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
@@ -140,7 +142,7 @@ for t in $WHICH; do
   cat "$STATS/$t.json"
   if [[ $RECORD -eq 1 ]]; then
     printf '{"target": "%s", "commit": "%s", "cpu": "%s", "date": "%s", "seconds": %s, "executions": %s, "coverage": %s, "corpus": %s, "found": %s}\n' \
-      "$t" "$built_at" "$CPU" "$(date -u +%Y-%m-%dT%H:%MZ)" "$SECONDS_EACH" "${runs:-0}" "${cov:-0}" "$corpus" "$crashes" \
+      "$t" "$built_at" "$CPU" "$(date -u +%Y-%m-%dT%H:%MZ)" "$ran" "${runs:-0}" "${cov:-0}" "$corpus" "$crashes" \
       >> docs/fuzz_runs.jsonl
   fi
   if [[ $rc -ne 0 ]]; then

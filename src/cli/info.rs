@@ -118,7 +118,13 @@ fn describe(p: &Path, up: riggs::scene::up::UpChoice) -> anyhow::Result<Value> {
             .map(|(n, f)| (n.clone(), json!({"frames": f.len(), "time_min": f.first().map(|x| x.time), "time_max": f.last().map(|x| x.time)})))
             .collect();
         out.insert("kind".into(), json!(ds.layout.name()));
-        out.insert("units".into(), json!(ds.layout.units()));
+        out.insert("units".into(), json!(ds.units()));
+        if !ds.placement.is_identity() {
+            out.insert(
+                "placement".into(),
+                json!({"centre": ds.placement.centre.to_array(), "scale": ds.placement.scale}),
+            );
+        }
         let masks: std::collections::BTreeSet<&str> = ds
             .splits
             .iter()

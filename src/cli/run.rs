@@ -20,6 +20,11 @@ pub struct Args {
     /// default: on the jumping jack it lowered what fine-tuning gains).
     #[arg(long, help_heading = "Advanced")]
     pub root_correction: bool,
+    /// Metres per riggs unit in the exported asset (glTF root scale, USD metersPerUnit).
+    /// Default: the capture's own size when its file is metric (D-NeRF, nerfstudio from a
+    /// capture app), else 1 (a COLMAP reconstruction has no real scale: `riggs info` says).
+    #[arg(long)]
+    pub scale: Option<f32>,
 }
 
 /// Runs `riggs run`.
@@ -29,6 +34,13 @@ pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
         cfg.finetune.iterations = n;
     }
     cfg.finetune.root |= a.root_correction;
+    if let Some(s) = a.scale {
+        anyhow::ensure!(
+            s.is_finite() && s > 0.0,
+            "--scale {s} must be a positive number of metres"
+        );
+        cfg.scale = Some(s);
+    }
     let r = riggs::pipeline::run(&a.common.dataset, &a.common.out, &cfg, &ui.sink())?;
     if a.json {
         println!("{}", serde_json::to_string(&r)?);

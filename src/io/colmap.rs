@@ -2,10 +2,8 @@
 //! folder, as COLMAP's mapper and `riggs prepare` leave them. Cameras with a closed-form
 //! undistortion are read (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV and
 //! OPENCV_FISHEYE); poses are world-to-camera in OpenCV axes and become OpenGL
-//! camera-to-world. COLMAP's world has an arbitrary scale and origin, so it is normalised: the
-//! origin moves to the point nearest every camera's ray through its mask's centroid, and the
-//! scale makes the object's radius (its masks' extent at that depth) one unit, as the presets
-//! assume. Times come from the frames' order (names sorted naturally); every 8th frame is held
+//! camera-to-world, in the model's own world (arbitrary scale and origin; the dataset reader
+//! normalises it, `placement`). Times come from the frames' order (names sorted naturally); every 8th frame is held
 //! out for testing.
 
 use super::dnerf::{image_size, Frame};
@@ -20,8 +18,6 @@ use std::path::{Path, PathBuf};
 
 /// Most cameras, images or points a model may declare (a lying count must not allocate).
 const MAX_COUNT: u64 = 10_000_000;
-/// Frames whose masks place and size the object.
-const PLACE_FRAMES: usize = 32;
 
 /// One camera of `cameras.*`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -582,11 +578,8 @@ pub fn read(root: &Path, model: &Path, masks: &MaskOptions) -> Result<Listing, I
             m,
         ));
     }
-    let similarity = normalisation(&frames)?;
     let (mut train, mut test) = (Vec::new(), Vec::new());
-    for (i, (mut f, m)) in frames.into_iter().enumerate() {
-        let m = similarity.apply(m);
-        f.camera.cam_to_world = m.as_mat4();
+    for (i, (f, m)) in frames.into_iter().enumerate() {
         if n >= 16 && i % 8 == 4 {
             test.push((f, m));
         } else {
@@ -600,104 +593,13 @@ pub fn read(root: &Path, model: &Path, masks: &MaskOptions) -> Result<Listing, I
     let points = points(model)?
         .into_iter()
         .filter(|p| p.is_finite())
-        .map(|p| ((p - similarity.centre) * similarity.scale).to_array())
+        .map(|p| p.to_array())
         .collect();
     Ok(Listing {
         splits,
         ordered_frames: Some(n),
         fps: None,
         points,
-    })
-}
-
-/// A uniform scale about a centre: world points p become `(p - centre) * scale`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Similarity {
-    /// The object's centre in the model's world.
-    pub centre: DVec3,
-    /// Units per model unit.
-    pub scale: f64,
-}
-
-impl Similarity {
-    /// A camera-to-world moved into the normalised world.
-    fn apply(&self, m: DMat4) -> DMat4 {
-        let mut out = m;
-        out.w_axis = ((m.w_axis.truncate() - self.centre) * self.scale).extend(1.0);
-        out
-    }
-}
-
-/// The object's centre (nearest point to the rays through the masks' centroids) and the
-/// scale that makes its radius one unit, from up to [`PLACE_FRAMES`] frames spread over the
-/// capture.
-fn normalisation(frames: &[(Frame, DMat4)]) -> Result<Similarity, IoError> {
-    let step = frames.len().div_ceil(PLACE_FRAMES).max(1);
-    let mut rays = Vec::new();
-    for (f, m) in frames.iter().step_by(step) {
-        let img = super::dnerf::load_frame(f)?;
-        let (mut sx, mut sy, mut sw) = (0.0f64, 0.0f64, 0.0f64);
-        for (k, p) in img.pixels.iter().enumerate() {
-            let a = p[3] as f64;
-            if a > 0.5 {
-                sx += (k as u32 % img.width) as f64 + 0.5;
-                sy += (k as u32 / img.width) as f64 + 0.5;
-                sw += 1.0;
-            }
-        }
-        if sw < 1.0 {
-            continue;
-        }
-        let c = &f.camera;
-        let (u, v) = (sx / sw, sy / sw);
-        // The mask's radius in pixels, from its area, as an angle at the camera.
-        let radius_px = (sw / std::f64::consts::PI).sqrt();
-        let dir_cam = DVec3::new(
-            (u - c.cx as f64) / c.fx as f64,
-            -(v - c.cy as f64) / c.fy as f64,
-            -1.0,
-        );
-        let origin = m.w_axis.truncate();
-        let dir = m.transform_vector3(dir_cam).normalize();
-        rays.push((origin, dir, radius_px / c.fx as f64));
-    }
-    if rays.len() < 2 {
-        return Err(IoError::format(
-            &frames[0].0.image,
-            "masks",
-            "fewer than two frames show the object in their masks: riggs cannot place it",
-        ));
-    }
-    // Least squares: sum of (I - d d^T)(x - o) = 0.
-    let (mut a, mut b) = (DMat3::ZERO, DVec3::ZERO);
-    for (o, d, _) in &rays {
-        let p = DMat3::IDENTITY - DMat3::from_cols(*d * d.x, *d * d.y, *d * d.z);
-        a += p;
-        b += p * *o;
-    }
-    if a.determinant().abs() < 1e-9 {
-        return Err(IoError::format(
-            &frames[0].0.image,
-            "cameras",
-            "the cameras' rays to the object are parallel (the camera did not move around it): riggs cannot place it",
-        ));
-    }
-    let centre = a.inverse() * b;
-    let mut radii: Vec<f64> = rays
-        .iter()
-        .map(|(o, _, ang)| o.distance(centre) * ang)
-        .collect();
-    radii.sort_by(f64::total_cmp);
-    let radius = radii[radii.len() / 2];
-    if !(radius.is_finite() && radius > 0.0) {
-        return Err(IoError::format(
-            &frames[0].0.image,
-            "masks",
-            "the object's size could not be measured from its masks",
-        ));
-    }
-    Ok(Similarity {
-        centre,
-        scale: 1.0 / radius,
+        arbitrary_units: true,
     })
 }

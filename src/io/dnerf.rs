@@ -6,6 +6,7 @@
 
 use super::lens::Distortion;
 use super::masks::{mask_for, Mask, MaskOptions};
+use super::placement::{normalisation, Similarity};
 use super::IoError;
 use crate::scene::up::{UpChoice, WorldUp};
 use crate::scene::Camera;
@@ -51,6 +52,12 @@ pub struct Dataset {
     pub layout: Layout,
     /// Sparse points of the static scene, in riggs' world (a COLMAP model's; else none).
     pub points: Vec<[f32; 3]>,
+    /// The similarity that moved the file's world to the object's (before the up turn):
+    /// identity for D-NeRF, whose scenes already fit the presets.
+    pub placement: Similarity,
+    /// Metres per riggs unit when the file's unit is a metre (D-NeRF and capture apps' files:
+    /// taken as metres); None when it is arbitrary (a COLMAP reconstruction).
+    pub metres_per_unit: Option<f64>,
 }
 
 /// The files a dataset was read from.
@@ -73,14 +80,15 @@ impl Layout {
             Layout::Colmap => "colmap",
         }
     }
+}
 
-    /// What one unit of the cameras' world is.
-    pub fn units(self) -> &'static str {
-        match self {
-            Layout::DNerf | Layout::Nerfstudio => {
-                "the file's own (metres when the capture app wrote metric poses)"
-            }
-            Layout::Colmap => "arbitrary (COLMAP's scale, normalised so the object's radius is 1)",
+impl Dataset {
+    /// What one unit of the file's world is, as `riggs info` says it.
+    pub fn units(&self) -> String {
+        match self.metres_per_unit {
+            None => "arbitrary units (a COLMAP reconstruction's scale): give `--scale` the metres per riggs unit to export at real size".into(),
+            Some(_) if self.placement.is_identity() => "the file's own, exported as metres".into(),
+            Some(m) => format!("metres (the capture's; the asset is exported at that size, {m:.4} m per riggs unit)"),
         }
     }
 }
@@ -159,6 +167,7 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
     let mut seconds_per_unit = None;
     let mut layout = Layout::DNerf;
     let mut points = Vec::new();
+    let (mut placement, mut metres_per_unit) = (Similarity::IDENTITY, Some(1.0));
     if raw.is_empty() {
         let p = root.join("transforms.json");
         let listing = if p.exists() {
@@ -177,8 +186,31 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
         if let (Some(n), Some(fps)) = (listing.ordered_frames, o.fps.or(listing.fps)) {
             seconds_per_unit = Some(n.saturating_sub(1).max(1) as f64 / fps);
         }
-        raw = listing.splits;
-        points = listing.points;
+        // Reconstructed and app worlds have their own origin and scale: the object is moved
+        // to the origin at unit radius, as the presets assume.
+        let all: Vec<(Frame, glam::DMat4)> = listing
+            .splits
+            .iter()
+            .flat_map(|(_, f)| f.iter().cloned())
+            .collect();
+        placement = normalisation(&all)?;
+        metres_per_unit = (!listing.arbitrary_units).then_some(1.0 / placement.scale);
+        raw = listing
+            .splits
+            .into_iter()
+            .map(|(name, frames)| {
+                let frames = frames
+                    .into_iter()
+                    .map(|(f, m)| (f, placement.camera(m)))
+                    .collect();
+                (name, frames)
+            })
+            .collect();
+        points = listing
+            .points
+            .into_iter()
+            .map(|p| placement.point(glam::DVec3::from(p)).to_array())
+            .collect();
     }
     // Turned upright in f64 from the files' own digits, then rounded once: a world written
     // tilted reads back as the same cameras as the world written upright.
@@ -232,6 +264,8 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
             .into_iter()
             .map(|p| world.point(p.map(|v| v as f32)))
             .collect(),
+        placement,
+        metres_per_unit,
     })
 }
 

@@ -13,6 +13,7 @@ pub mod masks;
 pub mod mesh_seq;
 pub mod motion;
 pub mod nerfstudio;
+pub mod placement;
 pub mod ply;
 
 pub use atomic::write_atomic;

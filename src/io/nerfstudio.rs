@@ -4,7 +4,11 @@
 //! loaded), OpenGL camera-to-world `transform_matrix` per frame, object masks from
 //! `mask_path`, splits from `train_filenames` / `val_filenames` / `test_filenames` (else every
 //! 8th frame is held out for testing), and time from a per-frame `time` in [0, 1] (else the
-//! frames' order, their file names sorted naturally).
+//! frames' order, their file names sorted naturally). `ply_file_path` (the scene's sparse
+//! points) is read through `applied_transform`, the transform ns-process-data applied to
+//! COLMAP's world to make the frames' world, so points and cameras agree. A file that came
+//! from COLMAP (it has `applied_transform`, or `riggs prepare` wrote it) is in arbitrary
+//! units; any other is in the capture app's own (metres for Record3D and Polycam).
 
 use super::dnerf::{frames_of, image_size, read_json, read_matrix, resolve_image, Frame};
 use super::lens::Distortion;
@@ -29,6 +33,8 @@ pub struct Listing {
     pub fps: Option<f64>,
     /// Sparse points of the scene (COLMAP's), in the listing's world.
     pub points: Vec<[f64; 3]>,
+    /// Whether the world's unit is arbitrary (a COLMAP reconstruction's), not the file's own.
+    pub arbitrary_units: bool,
 }
 
 /// Reads `path` (a `transforms.json` in `root`).
@@ -193,11 +199,51 @@ pub fn read(root: &Path, path: &Path, masks: &MaskOptions) -> Result<Listing, Io
                 .ok_or_else(|| IoError::format(path, "fps", "not a positive number"))?,
         ),
     };
+    let applied = applied_transform(&json, path)?;
+    let points = match json.get("ply_file_path") {
+        None => Vec::new(),
+        Some(v) => {
+            let rel = v
+                .as_str()
+                .ok_or_else(|| IoError::format(path, "ply_file_path", "not a string"))?;
+            let ply =
+                resolve_image(root, rel).map_err(|p| IoError::format(path, "ply_file_path", p))?;
+            let (verts, _) = super::mesh_seq::read_ply_mesh(&ply)?;
+            verts
+                .into_iter()
+                .map(|p| {
+                    applied
+                        .transform_point3(glam::DVec3::from(p.map(f64::from)))
+                        .to_array()
+                })
+                .collect()
+        }
+    };
     Ok(Listing {
         splits,
         ordered_frames,
         fps,
-        points: Vec::new(),
+        points,
+        arbitrary_units: json.get("applied_transform").is_some()
+            || json.get("riggs_prepare").is_some(),
+    })
+}
+
+/// `applied_transform` (3x4 or 4x4 rows: COLMAP's world to the frames' world), else identity.
+fn applied_transform(json: &Value, path: &Path) -> Result<glam::DMat4, IoError> {
+    let Some(v) = json.get("applied_transform") else {
+        return Ok(glam::DMat4::IDENTITY);
+    };
+    let mut rows = v.as_array().cloned().unwrap_or_default();
+    if rows.len() == 3 {
+        rows.push(serde_json::json!([0.0, 0.0, 0.0, 1.0]));
+    }
+    read_matrix(Some(&Value::Array(rows))).map_err(|p| {
+        IoError::format(
+            path,
+            "applied_transform",
+            format!("{p} (want 3x4 or 4x4 rows)"),
+        )
     })
 }
 

@@ -118,8 +118,11 @@ pub struct RunConfig {
     pub finetune: FinetuneConfig,
     /// The textured surface (proxy mesh) of the rig.
     pub surface: super::SurfaceConfig,
-    /// How the asset is written.
+    /// How the asset is written (its scale is `scale`'s).
     pub export: ExportSettings,
+    /// Metres per riggs unit in the export; None: the capture's own when its file is metric
+    /// (the normalisation undone), else 1.
+    pub scale: Option<f32>,
     /// The proxy mesh of the Gaussian-only rig.
     pub proxy: ProxyOptions,
     /// Width in pixels of each panel of `asset.png`.
@@ -143,6 +146,7 @@ impl RunConfig {
             },
             surface: super::SurfaceConfig::default(),
             export: ExportSettings::default(),
+            scale: None,
             proxy: ProxyOptions::default(),
             preview_width: crate::asset::preview::DEFAULT_WIDTH,
         }

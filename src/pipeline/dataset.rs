@@ -31,6 +31,10 @@ pub struct Loaded {
     pub world: WorldUp,
     /// The clip length.
     pub duration: Duration,
+    /// The similarity that moved the file's world to the object's (applied before `world`).
+    pub placement: crate::io::placement::Similarity,
+    /// Metres per riggs unit, when the file's unit is a metre (None: arbitrary units).
+    pub metres_per_unit: Option<f64>,
 }
 
 impl Loaded {
@@ -90,6 +94,8 @@ pub fn load(
         test,
         world: ds.world,
         duration,
+        placement: ds.placement,
+        metres_per_unit: ds.metres_per_unit,
     })
 }
 

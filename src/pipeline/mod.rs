@@ -173,6 +173,10 @@ pub struct RunReport {
     pub surface: SurfaceReport,
     /// What the export wrote and the error of the asset as written.
     pub export: Summary,
+    /// Metres per riggs unit the asset was written at.
+    pub export_scale: f32,
+    /// Metres per riggs unit of the capture, when its file is metric (None: arbitrary units).
+    pub metres_per_unit: Option<f64>,
 }
 
 /// Runs the whole product on the dataset folder `dataset`, writing into `out`:
@@ -217,7 +221,12 @@ pub fn run(
         preview: Some(out.join("asset.png")),
         preview_width: cfg.preview_width,
     };
-    let (_, summary) = export(&input, &rig_dir, &cfg.export, &targets).map_err(export_err)?;
+    let mut settings = cfg.export.clone();
+    settings.export.scale = cfg
+        .scale
+        .or(data.metres_per_unit.map(|m| m as f32))
+        .unwrap_or(1.0);
+    let (_, summary) = export(&input, &rig_dir, &settings, &targets).map_err(export_err)?;
     let bg = rec.trainer.config.background;
     let (ps, ss) = evaluate_skinned(&ft.model, &data.test, bg, data.duration.seconds, Some(out))?;
     let report = RunReport {
@@ -249,6 +258,8 @@ pub fn run(
         note,
         surface: surface_report,
         export: summary,
+        export_scale: settings.export.scale,
+        metres_per_unit: data.metres_per_unit,
     };
     write_json(&out.join("metrics.json"), &report)?;
     Ok(report)

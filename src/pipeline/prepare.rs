@@ -510,7 +510,7 @@ fn steps(
         .collect();
     let doc = json!({"w": ds.width, "h": ds.height, "fps": fps, "frames": frames_json,
         "riggs_prepare": {"video": video.to_string_lossy(), "video_fps": video_fps, "every_nth_frame": step,
-                          "units": ds.layout.units()}});
+                          "units": ds.units()}});
     let text =
         serde_json::to_string_pretty(&doc).map_err(|e| PrepareError::Input(e.to_string()))?;
     crate::io::write_atomic(&work.join("transforms.json"), text.as_bytes())?;

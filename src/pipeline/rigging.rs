@@ -146,6 +146,7 @@ pub fn score(
     if gt_dir.is_dir() {
         match crate::io::ground_truth::read(&gt_dir) {
             Ok(mut gt) if gt.sequence.frames() == times.len() => {
+                gt.place(&data.placement);
                 gt.turn(&data.world);
                 compare_ground_truth(rig, &gt, Some(&res.nodes), metrics).map_err(|source| {
                     PipelineError::Score {
@@ -167,6 +168,7 @@ pub fn score(
     let joints_json = gt_dir.join("joints.json");
     if metrics.cd_j2j_pct.is_none() && joints_json.is_file() {
         let mut jg = joints_gt::read(&joints_json).map_err(PipelineError::GroundTruth)?;
+        jg.place(&data.placement);
         jg.turn(&data.world);
         let rest_time = times[rig.rest_frame.min(times.len() - 1)];
         match jg.compare(

@@ -174,6 +174,19 @@ impl JointsGt {
         }
     }
 
+    /// The same heads in the dataset's normalised world (`placement` moved its cameras there
+    /// on load; apply before [`JointsGt::turn`]).
+    pub fn place(&mut self, placement: &crate::io::placement::Similarity) {
+        if placement.is_identity() {
+            return;
+        }
+        for s in self.splits.values_mut() {
+            for p in s.heads.iter_mut().flatten() {
+                *p = placement.point_f32(*p);
+            }
+        }
+    }
+
     /// The joint heads of `split` at the frame whose time is nearest `time`.
     pub fn heads_near(&self, split: &str, time: f32) -> Option<&[[f32; 3]]> {
         let s = self.splits.get(split)?;

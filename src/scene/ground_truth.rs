@@ -40,6 +40,29 @@ impl GroundTruth {
         }
     }
 
+    /// The same truth in the dataset's normalised world (`placement` moved its cameras there
+    /// on load): points moved, skinning transforms conjugated by the similarity.
+    pub fn place(&mut self, placement: &crate::io::placement::Similarity) {
+        if placement.is_identity() {
+            return;
+        }
+        for p in self
+            .sequence
+            .positions
+            .iter_mut()
+            .chain(&mut self.joint_positions)
+            .chain(&mut self.skeleton.rest)
+        {
+            *p = placement.point_f32(*p);
+        }
+        let s = placement.matrix();
+        let s_inv = s.inverse();
+        for m in &mut self.joint_transforms {
+            let m64 = glam::Mat4::from_cols_array(m).as_dmat4();
+            *m = (s * m64 * s_inv).as_mat4().to_cols_array();
+        }
+    }
+
     /// Joints whose skinning transform changes relative to their parent's over the capture
     /// (the root counts when it moves at all): the joints a rig needs.
     pub fn moving_joints(&self, tol: f32) -> usize {
