@@ -160,7 +160,7 @@ fn compare(a: &[riggs::recon::data::View], b: &[riggs::recon::data::View]) -> (f
 }
 
 /// `l`'s views with their cameras moved back out of the reader's placement (object at the
-/// origin, unit radius) into the file's world, turned upright as the cameras were.
+/// origin, the presets' radius) into the file's world, turned upright as the cameras were.
 fn unplaced(l: &Loaded) -> Vec<riggs::recon::data::View> {
     let (c, s) = (l.placement.centre, l.placement.scale);
     let c = glam::DVec3::from(l.world.point(c.as_vec3().to_array()).map(f64::from));
@@ -210,7 +210,7 @@ fn nerfstudio_copies_load_the_views_of_the_d_nerf_original() {
         let dst = root.join(name);
         to_nerfstudio(&orig, &dst, way);
         let got = loaded(&dst, opts);
-        // The reader moves the object to the origin at unit radius; a capture app's file is
+        // The reader moves the object to the origin at the presets' radius; a capture app's file is
         // in metres, so the asset is exported at the file's size.
         let s = got.placement.scale;
         assert!(s > 0.1 && s < 10.0, "{name}: placement scale {s}");
@@ -681,7 +681,7 @@ fn a_colmap_model_in_an_arbitrary_world_loads_the_same_views_up_to_a_similarity(
                 );
             }
         }
-        // The object sits at the origin with a radius of about one unit.
+        // The object sits at the origin: the cameras keep their distance to it, scaled.
         let centre = got.train.iter().map(|v| c(v).length()).sum::<f64>() / got.train.len() as f64;
         let orig_centre =
             base.train.iter().map(|v| c(v).length()).sum::<f64>() / base.train.len() as f64;

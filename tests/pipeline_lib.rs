@@ -158,7 +158,7 @@ fn a_metric_capture_is_exported_at_its_own_size() {
     assert_eq!(r.export_scale as f64, m as f32 as f64);
     assert!((glb_root_scale(&out.join("asset.glb")) - m).abs() < 1e-6 * m);
     assert_eq!(glb_root_scale(&root.join("base/asset.glb")), 1.0);
-    // The reader moved the object to unit radius; undone, the rig's extent in metres is the
+    // The reader moved the object to the presets' radius; undone, the rig's extent in metres is the
     // 2.5x larger world's, whatever the normalisation's own scale.
     let extent = |r: &riggs::pipeline::RunReport| r.rig.diagonal;
     let ratio = extent(&r) * m / extent(&base);

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Measures riggs' current figures and rewrites docs/RESULTS.md from them.
 #
-#   bash tools/results.sh [--only rig,video,quick,render,export,recon,capture,fuzz] [--rows NAMES] [--out DIR]
+#   bash tools/results.sh [--only rig,video,quick,render,export,recon,capture,layouts,fuzz] [--rows NAMES] [--out DIR]
 #
 # --rows snake,cesiumman re-measures only those rows of the video and quick sections, keeps the
 # section's stamp, and marks each row with the commit it was measured at (NAME.commit).
@@ -18,13 +18,15 @@
 #   capture tools/render_capture.py films CesiumMan (24 frames, 320 px), riggs prepare recovers
 #           the cameras (tools/capture_check.py: against the truth), riggs run --quick on the
 #           prepared capture and on its true cameras
+#   layouts the CesiumMan video as nerfstudio and COLMAP datasets (tools/convert_layout.py),
+#           quick runs at three seeds against the D-NeRF original
 #   fuzz    tools/fuzz.sh all $FUZZ_SECONDS (600 unless set) per target; only when asked for
 # Default: every section but fuzz. Needs ../shared for the glTF assets, the walker's BVH and CesiumMan.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
 OUT="$ROOT/target/results"
-ONLY="rig,video,quick,render,export,recon,capture"
+ONLY="rig,video,quick,render,export,recon,capture,layouts"
 ROWS=""
 while [[ $# -gt 0 ]]; do
   case $1 in
@@ -107,9 +109,25 @@ if want capture; then
     --size 320 2>/dev/null > "$c/render.json"
   timed "$c/prepare" "$c/prepare.json" -- "$BIN" -q prepare "$c/cesium/capture.mp4" --masks "$c/cesium/masks" \
     --out "$c/prepared" --json
-  .venv/bin/python tools/capture_check.py "$c/cesium" "$c/prepared" > "$c/cameras.json"
+  .venv/bin/python tools/capture_check.py "$c/cesium" "$c/prepared" --write-gt > "$c/cameras.json"
   timed "$c/run-prepared" "$c/run-prepared.json" -- "$BIN" -q run "$c/prepared" --out "$c/run-prepared" --quick --json
   timed "$c/run-true" "$c/run-true.json" -- "$BIN" -q run "$c/cesium" --out "$c/run-true" --quick --json
+fi
+if want layouts; then
+  # The CesiumMan video in the other layouts: nerfstudio against the original, COLMAP (in a
+  # moved, scaled world) against the same training frames with COLMAP's split, three seeds each.
+  stamp layouts "tools/convert_layout.py; riggs run DATASET --out DIR --quick --seed S --json"
+  l="$OUT/layouts"
+  for to in nerfstudio colmap dnerf-every8; do
+    .venv/bin/python tools/convert_layout.py "$SHARED/data/video/cesiumman" "$l/data/$to" --to $to > "$l/$to.convert.json"
+  done
+  for seed in 0 1 2; do
+    for d in dnerf nerfstudio dnerf-every8 colmap; do
+      data="$l/data/$d"; [[ $d == dnerf ]] && data="$SHARED/data/video/cesiumman"
+      rm -rf "$l/run-$d-$seed"
+      timed "$l/run-$d-$seed" "$l/$d-$seed.json" -- "$BIN" -q run "$data" --out "$l/run-$d-$seed" --quick --seed $seed --json
+    done
+  done
 fi
 if want fuzz; then
   secs=${FUZZ_SECONDS:-600}

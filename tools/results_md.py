@@ -162,13 +162,51 @@ def capture_section(d: Path) -> list[str]:
            f"{sum(s for _, s in prep['seconds']):.1f} s. Its cameras against the true ones after a similarity "
            f"alignment of the centres (tools/capture_check.py): rotation {cams['rotation_deg_mean']:.2f} degrees "
            f"mean, {cams['rotation_deg_max']:.2f} max; centres {cams['centre_pct_mean']:.2f} % of the camera "
-           f"path mean, {cams['centre_pct_max']:.2f} max. `riggs run --quick` on both (CD-J2J needs the "
-           "truth's world, so only the true cameras have it):", "",
+           f"path mean, {cams['centre_pct_max']:.2f} max. `riggs run --quick` on both; the prepared run's "
+           "CD-J2J against the true joints moved into its world by that alignment (`capture_check.py --write-gt`). "
+           "Goal: within 1 dB and 1 point of CD-J2J of the true cameras' run.", "",
            "| cameras | node dB | skinned dB | joints | CD-J2J | s |", "| --- | --- | --- | --- | --- | --- |"]
     for name in ["prepared", "true"]:
         r = json.loads((d / f"run-{name}.json").read_text().strip().splitlines()[-1])
         out.append(f"| {name} | {num(r['psnr_nodes'])} | {num(r['psnr_skinned'])} | {r['joints']} "
                    f"| {num(r.get('cd_j2j_pct'))} | {r['seconds']:.0f} |")
+    return out + [""]
+
+
+def layouts_section(d: Path) -> list[str]:
+    """The same video read from three layouts, three seeds each: mean (min-max)."""
+    def runs(name):
+        return [json.loads(p.read_text().strip().splitlines()[-1]) for p in sorted(d.glob(f"{name}-[0-9].json"))]
+
+    def cell(rs, key, fmt="{:.2f}"):
+        v = [r[key] for r in rs if r.get(key) is not None]
+        if not v:
+            return "-", None
+        mean = sum(v) / len(v)
+        return f"{fmt.format(mean)} ({fmt.format(min(v))}-{fmt.format(max(v))})", mean
+
+    out = ["## The same video from other layouts", "", meta_line(d),
+           "The CesiumMan video rewritten by tools/convert_layout.py: as nerfstudio (RGB frames and a masks folder, "
+           "the original splits and times), and as a COLMAP text model (the training frames only, in a world "
+           "turned, scaled and moved by a seeded similarity) beside the D-NeRF training frames with COLMAP's "
+           "split (every 8th held out), which is its reference. `riggs run --quick` at seeds 0, 1, 2: mean "
+           "(min-max); diff: the layout's mean minus its reference's. Goal: within 0.3 dB.", "",
+           "| layout | reference | node dB | skinned dB | diff node / skinned | joints | CD-J2J | s |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    refs = {"dnerf": None, "nerfstudio": "dnerf", "dnerf-every8": None, "colmap": "dnerf-every8"}
+    means = {}
+    for name, ref in refs.items():
+        rs = runs(name)
+        if not rs:
+            continue
+        node, mn = cell(rs, "psnr_nodes")
+        sk, ms = cell(rs, "psnr_skinned")
+        means[name] = (mn, ms)
+        diff = "-"
+        if ref in means and None not in means[ref] + (mn, ms):
+            diff = f"{mn - means[ref][0]:+.2f} / {ms - means[ref][1]:+.2f}"
+        out.append(f"| {name} | {ref or '-'} | {node} | {sk} | {diff} | {cell(rs, 'joints', '{:.0f}')[0]} "
+                   f"| {cell(rs, 'cd_j2j_pct')[0]} | {cell(rs, 'seconds', '{:.0f}')[0]} |")
     return out + [""]
 
 
@@ -219,6 +257,8 @@ def main() -> int:
         lines += text_section(root / "export", "Export", "100k splats, 50 joints x 200 frames to GLB and USDA.")
     if (root / "capture" / "meta.json").is_file():
         lines += capture_section(root / "capture")
+    if (root / "layouts" / "meta.json").is_file():
+        lines += layouts_section(root / "layouts")
     if (root / "video" / "meta.json").is_file():
         refresh_readme(Path(__file__).resolve().parent.parent / "README.md", readme_table(root / "video"))
     if (root / "fuzz" / "meta.json").is_file():

@@ -187,7 +187,7 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
             seconds_per_unit = Some(n.saturating_sub(1).max(1) as f64 / fps);
         }
         // Reconstructed and app worlds have their own origin and scale: the object is moved
-        // to the origin at unit radius, as the presets assume.
+        // to the origin at the radius the presets were tuned on.
         let all: Vec<(Frame, glam::DMat4)> = listing
             .splits
             .iter()
@@ -218,7 +218,8 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
         .iter()
         .flat_map(|(_, f)| f.iter().map(|(_, m)| *m))
         .collect();
-    let world = WorldUp::choose(up, &cams);
+    // A reconstruction's axes are arbitrary: its up is the cameras' own, never snapped.
+    let world = WorldUp::choose(up, &cams, metres_per_unit.is_some());
     let splits: Vec<(String, Vec<Frame>)> = raw
         .into_iter()
         .map(|(name, frames)| {

@@ -1,6 +1,6 @@
 //! Where a capture's object is and how big: the similarity that moves a reconstructed world
 //! (COLMAP's arbitrary scale and origin, or an app's metres) into the frame the presets
-//! assume, origin at the object and its radius one unit.
+//! assume, origin at the object and its radius [`OBJECT_RADIUS`].
 
 use super::dnerf::Frame;
 use super::IoError;
@@ -8,6 +8,12 @@ use glam::{DMat3, DMat4, DVec3};
 
 /// Frames whose masks place and size the object.
 const PLACE_FRAMES: usize = 32;
+/// The radius (of the disc with the masks' area, at the object's distance) of the objects the
+/// presets were tuned on: the synthetic zoo's and CesiumMan's lie between 0.24 and 0.41 units.
+/// Training is scaled by the scene's extent, but the motion field's encoding of positions and
+/// the rig's thresholds are not, so a capture is brought to this size (at a radius of one,
+/// three times larger, the CesiumMan video's rig had 16 joints for 23).
+pub const OBJECT_RADIUS: f64 = 0.35;
 
 /// A uniform scale about a centre: world points p become `(p - centre) * scale`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,7 +68,7 @@ impl Similarity {
 }
 
 /// The object's centre (nearest point to the rays through the masks' centroids) and the
-/// scale that makes its radius one unit, from up to [`PLACE_FRAMES`] frames spread over the
+/// scale that makes its radius [`OBJECT_RADIUS`], from up to [`PLACE_FRAMES`] frames spread over the
 /// capture. `frames` carry their camera-to-world in the file's world.
 pub fn normalisation(frames: &[(Frame, DMat4)]) -> Result<Similarity, IoError> {
     let Some(first) = frames.first() else {
@@ -135,6 +141,6 @@ pub fn normalisation(frames: &[(Frame, DMat4)]) -> Result<Similarity, IoError> {
     }
     Ok(Similarity {
         centre,
-        scale: 1.0 / radius,
+        scale: OBJECT_RADIUS / radius,
     })
 }

@@ -178,7 +178,9 @@ impl WorldUp {
 
     /// The up axis of a world seen by cameras with these camera-to-world transforms
     /// (OpenGL convention: +Y of a camera is image up, +X image right), snapped to the
-    /// nearest world axis when within [`SNAP_DEGREES`] of one. None without cameras.
+    /// nearest world axis when within [`SNAP_DEGREES`] of one and `snap` is set (files whose
+    /// axes mean something: Blender's, an app's; a COLMAP world's axes are arbitrary). None
+    /// without cameras.
     ///
     /// Cameras without roll have their image-right vectors in the horizontal plane whatever
     /// their pitch, so when those span a plane its normal is the up direction (signed by the
@@ -187,7 +189,7 @@ impl WorldUp {
     /// up vectors towards it and unless the path goes round whole turns the tips do not cancel.
     /// On the zoo's path (1.5 turns, 10-45 degrees elevation) tilted by 30 degrees the mean is
     /// 7.5 degrees off and would snap to the untilted axis.
-    pub fn from_cameras(cam_to_world: &[DMat4]) -> Option<Self> {
+    pub fn from_cameras(cam_to_world: &[DMat4], snap: bool) -> Option<Self> {
         let col = |m: &DMat4, i: usize| m.col(i).truncate().normalize_or_zero();
         let mut mean = DVec3::ZERO;
         for m in cam_to_world {
@@ -204,7 +206,7 @@ impl WorldUp {
             ),
             None => (mean, UpSource::Cameras),
         };
-        Some(match Axis::near(up, SNAP_DEGREES) {
+        Some(match Axis::near(up, SNAP_DEGREES).filter(|_| snap) {
             Some(axis) => WorldUp {
                 up: axis.vector(),
                 axis: Some(axis),
@@ -233,12 +235,13 @@ impl WorldUp {
         }
     }
 
-    /// The up axis of `choice` for cameras `cam_to_world`.
-    pub fn choose(choice: UpChoice, cam_to_world: &[DMat4]) -> Self {
+    /// The up axis of `choice` for cameras `cam_to_world` (`snap`: see
+    /// [`WorldUp::from_cameras`]).
+    pub fn choose(choice: UpChoice, cam_to_world: &[DMat4], snap: bool) -> Self {
         match choice {
             UpChoice::Axis(a) => WorldUp::from_axis(a),
             UpChoice::Auto => {
-                WorldUp::from_cameras(cam_to_world).unwrap_or_else(WorldUp::unchanged)
+                WorldUp::from_cameras(cam_to_world, snap).unwrap_or_else(WorldUp::unchanged)
             }
         }
     }
@@ -418,14 +421,14 @@ mod tests {
     #[test]
     fn orbits_around_each_axis_give_that_axis() {
         for a in Axis::ALL {
-            let w = WorldUp::from_cameras(&orbit(a.vector(), 1.5, 60)).unwrap();
+            let w = WorldUp::from_cameras(&orbit(a.vector(), 1.5, 60), true).unwrap();
             assert_eq!(w.axis, Some(a), "{}", w.describe());
             assert_eq!(w.source, UpSource::CameraHorizon);
             assert_eq!(w.rotation, a.to_y());
         }
-        assert!(WorldUp::from_cameras(&[]).is_none());
-        assert!(WorldUp::choose(UpChoice::Auto, &[]).is_identity());
-        let flag = WorldUp::choose(UpChoice::Axis(Axis::PosZ), &orbit(DVec3::Y, 1.0, 8));
+        assert!(WorldUp::from_cameras(&[], true).is_none());
+        assert!(WorldUp::choose(UpChoice::Auto, &[], true).is_identity());
+        let flag = WorldUp::choose(UpChoice::Axis(Axis::PosZ), &orbit(DVec3::Y, 1.0, 8), true);
         assert_eq!((flag.axis, flag.source), (Some(Axis::PosZ), UpSource::Flag));
     }
 
@@ -442,7 +445,7 @@ mod tests {
         let bias = mean.normalize().angle_between(up).to_degrees();
         assert!(bias > 5.0, "the mean up is off by {bias} degrees");
         assert_eq!(Axis::near(mean.normalize(), SNAP_DEGREES), Some(Axis::PosY));
-        let w = WorldUp::from_cameras(&cams).unwrap();
+        let w = WorldUp::from_cameras(&cams, true).unwrap();
         assert_eq!((w.axis, w.source), (None, UpSource::CameraHorizon));
         assert!(w.up.angle_between(up) < 1e-6, "{}", w.describe());
         assert!((w.rotation * up - DVec3::Y).length() < 1e-6);
@@ -460,7 +463,7 @@ mod tests {
         // A dolly: one orientation, tilted, so no horizon plane is fixed.
         let up = DVec3::new(0.5, 0.8, 0.3).normalize();
         let c = orbit(up, 1.0, 4)[0];
-        let w = WorldUp::from_cameras(&[c; 5]).unwrap();
+        let w = WorldUp::from_cameras(&[c; 5], true).unwrap();
         assert_eq!(w.source, UpSource::Cameras);
         assert!(w.up.angle_between(c.col(1).truncate()) < 1e-6);
     }
@@ -473,7 +476,24 @@ mod tests {
             .enumerate()
             .map(|(i, m)| m * DMat4::from_rotation_z(((i * 7919 % 31) as f64 - 15.0).to_radians()))
             .collect();
-        assert_eq!(WorldUp::from_cameras(&cams).unwrap().axis, Some(Axis::PosZ));
+        assert_eq!(
+            WorldUp::from_cameras(&cams, true).unwrap().axis,
+            Some(Axis::PosZ)
+        );
+        // A COLMAP world's axes mean nothing: its up is the cameras' own, 13 degrees off +Z.
+        let tilt = DMat4::from_rotation_x(13f64.to_radians());
+        let tilted: Vec<DMat4> = orbit(DVec3::Z, 1.5, 40)
+            .into_iter()
+            .map(|m| tilt * m)
+            .collect();
+        let want = tilt.transform_vector3(DVec3::Z);
+        let free = WorldUp::from_cameras(&tilted, false).unwrap();
+        assert_eq!(free.axis, None);
+        assert!(free.up.angle_between(want) < 1e-6, "{}", free.describe());
+        assert_eq!(
+            WorldUp::from_cameras(&tilted, true).unwrap().axis,
+            Some(Axis::PosZ)
+        );
     }
 
     #[test]

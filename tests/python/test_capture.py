@@ -64,18 +64,27 @@ def test_prepare_recovers_the_true_cameras(capture, prepared):
     assert centre_err < 5.0, f"centre error {centre_err:.2f} % of the camera path"
     info = json.loads(run_riggs("info", ds, "--json").stdout)
     assert info["kind"] == "nerfstudio" and info["cameras"] == FRAMES
+    # COLMAP's scale is nobody's: riggs says so rather than export it as metres.
+    assert "arbitrary" in info["units"], info["units"]
 
 
 def test_run_on_the_prepared_capture_matches_the_true_cameras(capture, prepared, tmp_path):
     ds, _ = prepared
-    psnr = {}
+    # The true joints moved into the prepared world by the cameras' alignment.
+    subprocess.run([sys.executable, str(TOOLS_DIR / "capture_check.py"), str(capture), str(ds), "--write-gt"],
+                   check=True, capture_output=True)
+    psnr, cd = {}, {}
     for name, data in [("prepared", ds), ("true", capture)]:
         proc = run_riggs("-q", "run", data, "--out", tmp_path / name, "--quick", "--iterations", "1500",
                          "--finetune", "200", "--json", timeout=1200)
         m = json.loads(proc.stdout.strip().splitlines()[-1])
-        psnr[name] = m["psnr_skinned"]
+        psnr[name], cd[name] = m["psnr_skinned"], m["cd_j2j_pct"]
         assert m["joints"] >= 2, m
-    print(f"skinned test PSNR, prepared vs true cameras: {psnr['prepared']:.2f} / {psnr['true']:.2f} dB")
+    print(f"skinned test PSNR, prepared vs true cameras: {psnr['prepared']:.2f} / {psnr['true']:.2f} dB; "
+          f"CD-J2J {cd['prepared']:.2f} / {cd['true']:.2f} %")
+    # Both skeletons are scored against the truth, each in its own world.
+    assert cd["prepared"] is not None and cd["true"] is not None, cd
+    assert cd["prepared"] < 20 and cd["true"] < 20, cd
     # Measured 39.76 against 39.83 dB: the issue's goal is within 1 dB.
     assert psnr["prepared"] > psnr["true"] - 1.0, psnr
 
