@@ -735,3 +735,58 @@ fn bad_colmap_models_are_clear_errors() {
     );
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+/// `riggs run` on `data`: it must fail, name every needle, and write nothing at `out`.
+fn run_fails_cleanly(data: &Path, out: &Path, needles: &[&str]) {
+    let p = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
+        .args(["-q", "run"])
+        .arg(data)
+        .arg("--out")
+        .arg(out)
+        .args(["--quick", "--iterations", "5", "--finetune", "1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&p.stderr);
+    assert!(!p.status.success(), "{} ran", data.display());
+    assert!(!err.contains("panicked"), "{err}");
+    for n in needles {
+        assert!(err.contains(n), "{n:?} not in {err}");
+    }
+    assert!(!out.exists(), "{} was written", out.display());
+}
+
+#[test]
+fn bad_captures_through_the_cli_exit_non_zero_and_write_nothing() {
+    let root = tmp("cli-bad");
+    let orig = root.join("dnerf");
+    video(&orig, 4, 16);
+    let out = root.join("out");
+    // nerfstudio: a truncated file, a mask of another size, a mask missing for one frame.
+    let ns = root.join("ns");
+    to_nerfstudio(&orig, &ns, MaskWay::Folder);
+    let json_path = ns.join("transforms.json");
+    let good = std::fs::read(&json_path).unwrap();
+    std::fs::write(&json_path, &good[..good.len() / 2]).unwrap();
+    run_fails_cleanly(&ns, &out, &["transforms.json", "line"]);
+    std::fs::write(&json_path, &good).unwrap();
+    let mask = ns.join("masks/train_001.png");
+    let saved = std::fs::read(&mask).unwrap();
+    image::GrayImage::new(7, 3).save(&mask).unwrap();
+    run_fails_cleanly(&ns, &out, &["train_001.png", "7x3"]);
+    std::fs::remove_file(&mask).unwrap();
+    run_fails_cleanly(&ns, &out, &["train_001"]);
+    std::fs::write(&mask, saved).unwrap();
+    // COLMAP: a truncated cameras.bin, and images.bin declaring more images than it holds.
+    let cm = root.join("colmap");
+    to_colmap(&orig, &cm, true);
+    let model = cm.join("sparse/0");
+    let cams = std::fs::read(model.join("cameras.bin")).unwrap();
+    std::fs::write(model.join("cameras.bin"), &cams[..cams.len() - 3]).unwrap();
+    run_fails_cleanly(&cm, &out, &["cameras.bin"]);
+    std::fs::write(model.join("cameras.bin"), &cams).unwrap();
+    let mut imgs = std::fs::read(model.join("images.bin")).unwrap();
+    imgs[..8].copy_from_slice(&1000u64.to_le_bytes());
+    std::fs::write(model.join("images.bin"), &imgs).unwrap();
+    run_fails_cleanly(&cm, &out, &["images.bin"]);
+    std::fs::remove_dir_all(&root).unwrap();
+}

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Measures riggs' current figures and rewrites docs/RESULTS.md from them.
 #
-#   bash tools/results.sh [--only rig,video,quick,render,export,recon,capture,layouts,fuzz] [--rows NAMES] [--out DIR]
+#   bash tools/results.sh [--only rig,video,quick,render,export,recon,capture,layouts,teleport,fuzz] [--rows NAMES] [--out DIR]
 #
 # --rows snake,cesiumman re-measures only those rows of the video and quick sections, keeps the
 # section's stamp, and marks each row with the commit it was measured at (NAME.commit).
@@ -20,13 +20,15 @@
 #           prepared capture and on its true cameras
 #   layouts the CesiumMan video as nerfstudio and COLMAP datasets (tools/convert_layout.py),
 #           quick runs at three seeds against the D-NeRF original
+#   teleport the zoo filmed by a camera that jumps every frame (riggs synth --cameras teleport,
+#           RigGS' protocol), quick and default runs
 #   fuzz    tools/fuzz.sh all $FUZZ_SECONDS (600 unless set) per target; only when asked for
 # Default: every section but fuzz. Needs ../shared for the glTF assets, the walker's BVH and CesiumMan.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"
 OUT="$ROOT/target/results"
-ONLY="rig,video,quick,render,export,recon,capture,layouts"
+ONLY="rig,video,quick,render,export,recon,capture,layouts,teleport"
 ROWS=""
 while [[ $# -gt 0 ]]; do
   case $1 in
@@ -104,14 +106,33 @@ fi
 if want capture; then
   stamp capture "tools/render_capture.py CesiumMan.glb --frames 24 --size 320; riggs prepare; riggs run --quick"
   c="$OUT/capture"
-  rm -rf "$c/cesium" "$c/prepared" "$c/run-prepared" "$c/run-true"
+  rm -rf "$c/cesium" "$c/prepared" "$c"/run-*
   .venv/bin/python tools/render_capture.py "$SHARED/data/gltf/CesiumMan.glb" --out "$c/cesium" --frames 24 \
     --size 320 2>/dev/null > "$c/render.json"
   timed "$c/prepare" "$c/prepare.json" -- "$BIN" -q prepare "$c/cesium/capture.mp4" --masks "$c/cesium/masks" \
     --out "$c/prepared" --json
   .venv/bin/python tools/capture_check.py "$c/cesium" "$c/prepared" --write-gt > "$c/cameras.json"
-  timed "$c/run-prepared" "$c/run-prepared.json" -- "$BIN" -q run "$c/prepared" --out "$c/run-prepared" --quick --json
-  timed "$c/run-true" "$c/run-true.json" -- "$BIN" -q run "$c/cesium" --out "$c/run-true" --quick --json
+  # Three seeds each: a 24-frame quick run's skeleton varies from seed to seed.
+  for seed in 0 1 2; do
+    for n in prepared true; do
+      data="$c/prepared"; [[ $n == true ]] && data="$c/cesium"
+      timed "$c/run-$n-$seed" "$c/run-$n-$seed.json" -- "$BIN" -q run "$data" --out "$c/run-$n-$seed" --quick --seed $seed --json
+    done
+  done
+fi
+if want teleport; then
+  # RigGS' protocol: a camera that jumps to a new direction every frame (riggs synth --cameras teleport).
+  stamp teleport "riggs synth --cameras teleport; riggs run DATASET --out DIR [--quick] --json"
+  for c in $ZOO; do
+    row "$c" || continue
+    d="$OUT/data-teleport/$c"
+    [[ -f "$d/transforms_train.json" ]] || "$BIN" -q synth --creature "$c" --cameras teleport --out "$d"
+    for p in quick default; do
+      flag=""; [[ $p == quick ]] && flag="--quick"
+      rm -rf "$OUT/teleport/$c-$p"
+      timed "$OUT/teleport/$c-$p" "$OUT/teleport/$c-$p.json" -- "$BIN" -q run "$d" --out "$OUT/teleport/$c-$p" $flag --json
+    done
+  done
 fi
 if want layouts; then
   # The CesiumMan video in the other layouts: nerfstudio against the original, COLMAP (in a

@@ -164,12 +164,40 @@ def capture_section(d: Path) -> list[str]:
            f"mean, {cams['rotation_deg_max']:.2f} max; centres {cams['centre_pct_mean']:.2f} % of the camera "
            f"path mean, {cams['centre_pct_max']:.2f} max. `riggs run --quick` on both; the prepared run's "
            "CD-J2J against the true joints moved into its world by that alignment (`capture_check.py --write-gt`). "
-           "Goal: within 1 dB and 1 point of CD-J2J of the true cameras' run.", "",
+           "Seeds 0, 1, 2: mean (min-max). Goal: within 1 dB and 1 point of CD-J2J of the true cameras' run.", "",
            "| cameras | node dB | skinned dB | joints | CD-J2J | s |", "| --- | --- | --- | --- | --- | --- |"]
     for name in ["prepared", "true"]:
-        r = json.loads((d / f"run-{name}.json").read_text().strip().splitlines()[-1])
-        out.append(f"| {name} | {num(r['psnr_nodes'])} | {num(r['psnr_skinned'])} | {r['joints']} "
-                   f"| {num(r.get('cd_j2j_pct'))} | {r['seconds']:.0f} |")
+        rs = [json.loads(p.read_text().strip().splitlines()[-1]) for p in sorted(d.glob(f"run-{name}-[0-9].json"))]
+        out.append(f"| {name} | {spread(rs, 'psnr_nodes')} | {spread(rs, 'psnr_skinned')} | {spread(rs, 'joints', '{:.0f}')} "
+                   f"| {spread(rs, 'cd_j2j_pct')} | {spread(rs, 'seconds', '{:.0f}')} |")
+    return out + [""]
+
+
+def spread(rs: list[dict], key: str, fmt: str = "{:.2f}") -> str:
+    """Mean (min-max) of `key` over runs, "-" when none has it."""
+    v = [r[key] for r in rs if r.get(key) is not None]
+    if not v:
+        return "-"
+    return f"{fmt.format(sum(v) / len(v))} ({fmt.format(min(v))}-{fmt.format(max(v))})"
+
+
+def teleport_section(d: Path) -> list[str]:
+    out = ["## The zoo on RigGS' camera protocol (teleporting cameras)", "", meta_line(d),
+           "`riggs synth --cameras teleport`: every frame's camera (train and test) drawn uniformly on the band "
+           "between 10 and 45 degrees of elevation, as in D-NeRF's synthetic scenes, 200x200, 60 training times. "
+           "Test PSNR/SSIM on the held-out cameras; CPU, 2 threads. Targets (default preset): node-driven at least "
+           "33 dB and skinned at least 32 dB within 20 minutes.", "",
+           "| creature | preset | node dB | node SSIM | skinned dB | skinned SSIM | joints / GT moving | CD-J2J | s |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for c in ZOO:
+        for p in ["quick", "default"]:
+            f = d / f"{c}-{p}.json"
+            if not f.is_file():
+                continue
+            r = json.loads(f.read_text().strip().splitlines()[-1])
+            out.append(f"| {c} | {p} | {num(r['psnr_nodes'])} | {num(r['ssim_nodes'], '{:.3f}')} | {num(r['psnr_skinned'])} "
+                       f"| {num(r['ssim_skinned'], '{:.3f}')} | {r['joints']} / {num(r['rig'].get('gt_moving_joints'), '{}')} "
+                       f"| {num(r.get('cd_j2j_pct'))} | {r['seconds']:.0f} |")
     return out + [""]
 
 
@@ -178,12 +206,9 @@ def layouts_section(d: Path) -> list[str]:
     def runs(name):
         return [json.loads(p.read_text().strip().splitlines()[-1]) for p in sorted(d.glob(f"{name}-[0-9].json"))]
 
-    def cell(rs, key, fmt="{:.2f}"):
+    def mean(rs, key):
         v = [r[key] for r in rs if r.get(key) is not None]
-        if not v:
-            return "-", None
-        mean = sum(v) / len(v)
-        return f"{fmt.format(mean)} ({fmt.format(min(v))}-{fmt.format(max(v))})", mean
+        return sum(v) / len(v) if v else None
 
     out = ["## The same video from other layouts", "", meta_line(d),
            "The CesiumMan video rewritten by tools/convert_layout.py: as nerfstudio (RGB frames and a masks folder, "
@@ -199,14 +224,13 @@ def layouts_section(d: Path) -> list[str]:
         rs = runs(name)
         if not rs:
             continue
-        node, mn = cell(rs, "psnr_nodes")
-        sk, ms = cell(rs, "psnr_skinned")
+        mn, ms = mean(rs, "psnr_nodes"), mean(rs, "psnr_skinned")
         means[name] = (mn, ms)
         diff = "-"
         if ref in means and None not in means[ref] + (mn, ms):
             diff = f"{mn - means[ref][0]:+.2f} / {ms - means[ref][1]:+.2f}"
-        out.append(f"| {name} | {ref or '-'} | {node} | {sk} | {diff} | {cell(rs, 'joints', '{:.0f}')[0]} "
-                   f"| {cell(rs, 'cd_j2j_pct')[0]} | {cell(rs, 'seconds', '{:.0f}')[0]} |")
+        out.append(f"| {name} | {ref or '-'} | {spread(rs, 'psnr_nodes')} | {spread(rs, 'psnr_skinned')} | {diff} "
+                   f"| {spread(rs, 'joints', '{:.0f}')} | {spread(rs, 'cd_j2j_pct')} | {spread(rs, 'seconds', '{:.0f}')} |")
     return out + [""]
 
 
@@ -257,6 +281,8 @@ def main() -> int:
         lines += text_section(root / "export", "Export", "100k splats, 50 joints x 200 frames to GLB and USDA.")
     if (root / "capture" / "meta.json").is_file():
         lines += capture_section(root / "capture")
+    if (root / "teleport" / "meta.json").is_file():
+        lines += teleport_section(root / "teleport")
     if (root / "layouts" / "meta.json").is_file():
         lines += layouts_section(root / "layouts")
     if (root / "video" / "meta.json").is_file():

@@ -1,6 +1,6 @@
 use super::progress::Ui;
 use anyhow::Context;
-use riggs::synth::{self, Background, DatasetOptions, ZOO};
+use riggs::synth::{self, Background, CameraPath, DatasetOptions, ZOO};
 use std::path::PathBuf;
 
 /// Arguments of `riggs synth`.
@@ -45,6 +45,11 @@ pub struct Args {
     /// (a tilted capture). y is the zoo's own; z writes it as a Blender scene would.
     #[arg(long, value_name = "AXIS|X,Y,Z", default_value = "y", value_parser = parse_direction, allow_hyphen_values = true)]
     pub up: glam::DVec3,
+    /// Camera path: orbit (smooth, as a person filming walks round) or teleport (a new
+    /// direction every frame on the same elevation band, as D-NeRF's synthetic scenes, which
+    /// RigGS' and SC-GS' figures come from).
+    #[arg(long, value_enum, default_value = "orbit")]
+    pub cameras: Cameras,
     /// Output dataset folder.
     #[arg(long, value_name = "DIR", required_unless_present = "list")]
     pub out: Option<PathBuf>,
@@ -84,6 +89,15 @@ pub enum Bg {
     Black,
 }
 
+/// Camera paths.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Cameras {
+    /// A smooth orbit.
+    Orbit,
+    /// A new direction every frame.
+    Teleport,
+}
+
 /// Renders `creature` with `opt` into `out` (the BVH drives the walker).
 pub fn write(
     creature: &str,
@@ -118,6 +132,10 @@ pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
         seed: a.seed,
         samples: a.samples,
         world_up: a.up,
+        cameras: match a.cameras {
+            Cameras::Orbit => CameraPath::Orbit,
+            Cameras::Teleport => CameraPath::Teleport,
+        },
     };
     let s = write(&a.creature, &opt, &a.bvh, &out, &ui.sink())?;
     println!(

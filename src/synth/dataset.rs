@@ -21,6 +21,10 @@ pub const CAMERA_ANGLE_X: f32 = 0.691_111_2;
 const FILL: f32 = 0.8;
 /// Camera path jitter in degrees (seeded).
 const JITTER_DEG: f32 = 1.5;
+/// The lowest and highest camera elevation, in degrees, of either camera path.
+const MIN_ELEVATION_DEG: f32 = 10.0;
+/// See [`MIN_ELEVATION_DEG`].
+const MAX_ELEVATION_DEG: f32 = 45.0;
 /// Frames shown in `preview.png`.
 const PREVIEW_FRAMES: usize = 4;
 
@@ -60,6 +64,20 @@ pub struct DatasetOptions {
     /// The written world's up direction: +Y is the zoo's own; +Z writes it as a Blender
     /// scene would. Cameras and ground truth are turned together, so the images are the same.
     pub world_up: glam::DVec3,
+    /// How the camera moves from one time to the next.
+    pub cameras: CameraPath,
+}
+
+/// How the camera moves from one time to the next.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CameraPath {
+    /// A smooth orbit, as a person filming walks round (our videos).
+    #[default]
+    Orbit,
+    /// A new direction every frame, uniform on the sphere band between the orbit's lowest and
+    /// highest elevation: D-NeRF's synthetic scenes (RigGS' and SC-GS' benchmarks) do this, so
+    /// one view per time still sees the object from all round.
+    Teleport,
 }
 
 impl Default for DatasetOptions {
@@ -72,6 +90,7 @@ impl Default for DatasetOptions {
             seed: 0,
             samples: 3,
             world_up: glam::DVec3::Y,
+            cameras: CameraPath::Orbit,
         }
     }
 }
@@ -284,27 +303,44 @@ fn check(opt: &DatasetOptions) -> Result<(), SynthError> {
     Ok(())
 }
 
-/// The cameras: train sweeps 1.5 turns with elevation bobbing between 10 and 45 degrees
-/// (low when seeing the creature's side, high along its long axis), several views per time
-/// spread evenly around; val and test make one turn each from other azimuths and heights,
-/// at times between the train times.
+/// The cameras: on the orbit, train sweeps 1.5 turns with elevation bobbing between 10 and 45
+/// degrees (low when seeing the creature's side, high along its long axis), several views per
+/// time spread evenly around; val and test make one turn each from other azimuths and heights,
+/// at times between the train times. Teleporting, every camera of every split is drawn anew.
 fn plan(opt: &DatasetOptions) -> Vec<Job> {
     let mut jobs = Vec::new();
     let dir = |az_deg: f32, el_deg: f32| {
         let (az, el) = (az_deg.to_radians(), el_deg.to_radians());
         Vec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos())
     };
-    let elevation = |az_deg: f32| 27.5 - 17.5 * (2.0 * az_deg.to_radians()).cos();
+    let mid = 0.5 * (MIN_ELEVATION_DEG + MAX_ELEVATION_DEG);
+    let half = 0.5 * (MAX_ELEVATION_DEG - MIN_ELEVATION_DEG);
+    let elevation = |az_deg: f32| mid - half * (2.0 * az_deg.to_radians()).cos();
     let mut n = 0u64;
     let mut jitter = || {
         n += 1;
         JITTER_DEG * (2.0 * unit(opt.seed, n) - 1.0)
     };
+    // Uniform on the band: azimuth uniform, and the sine of the elevation uniform.
+    let (lo, hi) = (
+        MIN_ELEVATION_DEG.to_radians().sin(),
+        MAX_ELEVATION_DEG.to_radians().sin(),
+    );
+    let mut m = 1u64 << 32;
+    let mut teleport = || {
+        m += 2;
+        let az = 360.0 * unit(opt.seed, m);
+        let el = (lo + (hi - lo) * unit(opt.seed, m + 1)).asin().to_degrees();
+        dir(az, el)
+    };
     let v = opt.views_per_time;
     for (i, u) in train_times(opt.frames).into_iter().enumerate() {
         for k in 0..v {
             let az = 540.0 * u + 360.0 * k as f32 / v as f32;
-            let d = dir(az + jitter(), elevation(az) + jitter());
+            let d = match opt.cameras {
+                CameraPath::Orbit => dir(az + jitter(), elevation(az) + jitter()),
+                CameraPath::Teleport => teleport(),
+            };
             jobs.push(Job {
                 split: 0,
                 index: i * v + k,
@@ -321,11 +357,15 @@ fn plan(opt: &DatasetOptions) -> Vec<Job> {
         for k in 0..count {
             let u = (k as f32 + 0.5) / count as f32;
             let az = az0 + 360.0 * u;
+            let d = match opt.cameras {
+                CameraPath::Orbit => dir(az, elevation(az) + del),
+                CameraPath::Teleport => teleport(),
+            };
             jobs.push(Job {
                 split,
                 index: k,
                 u,
-                dir: dir(az, elevation(az) + del),
+                dir: d,
             });
         }
     }
@@ -372,5 +412,64 @@ fn strip(frames: &[(usize, RgbaImage)], bg: [f32; 3]) -> RgbaImage {
         width: total,
         height: h,
         pixels,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The elevation in degrees and the angle to the previous train camera of each train job.
+    fn path(cameras: CameraPath) -> (Vec<f32>, Vec<f32>, Vec<Job>) {
+        let opt = DatasetOptions {
+            frames: 200,
+            cameras,
+            ..DatasetOptions::default()
+        };
+        let jobs = plan(&opt);
+        let train: Vec<&Job> = jobs.iter().filter(|j| j.split == 0).collect();
+        let el = train.iter().map(|j| j.dir.y.asin().to_degrees()).collect();
+        let step = train
+            .windows(2)
+            .map(|w| w[0].dir.angle_between(w[1].dir).to_degrees())
+            .collect();
+        (el, step, jobs)
+    }
+
+    #[test]
+    fn teleporting_cameras_jump_over_the_whole_band_and_the_orbit_does_not() {
+        let (el, step, jobs) = path(CameraPath::Teleport);
+        let tol = 1e-3;
+        assert!(el
+            .iter()
+            .all(|e| (MIN_ELEVATION_DEG - tol..=MAX_ELEVATION_DEG + tol).contains(e)));
+        // Uniform on the band (more of its area lies low): both halves of the elevation range
+        // are visited, and azimuths all round.
+        let low = el.iter().filter(|e| **e < 27.5).count();
+        assert!(low > 60 && low < 140, "{low} of 200 below the middle");
+        let mean_step = step.iter().sum::<f32>() / step.len() as f32;
+        assert!(
+            mean_step > 45.0,
+            "teleporting cameras step {mean_step} degrees"
+        );
+        for q in 0..4 {
+            let (a0, a1) = (q as f32 * 90.0, (q + 1) as f32 * 90.0);
+            let n = jobs
+                .iter()
+                .filter(|j| {
+                    let az = j.dir.x.atan2(j.dir.z).to_degrees().rem_euclid(360.0);
+                    (a0..a1).contains(&az)
+                })
+                .count();
+            assert!(n > 20, "{n} cameras in azimuths {a0}-{a1}");
+        }
+        // Held-out cameras are drawn too, not on the orbit.
+        assert!(jobs.iter().any(|j| j.split == 2));
+        let (_, orbit_step, _) = path(CameraPath::Orbit);
+        let orbit_mean = orbit_step.iter().sum::<f32>() / orbit_step.len() as f32;
+        assert!(orbit_mean < 10.0, "the orbit steps {orbit_mean} degrees");
+        // The same seed draws the same cameras.
+        let (_, _, again) = path(CameraPath::Teleport);
+        assert!(jobs.iter().zip(&again).all(|(a, b)| a.dir == b.dir));
     }
 }

@@ -10,7 +10,7 @@ pub mod raster;
 pub mod zoo;
 
 pub use creature::{Creature, Pose};
-pub use dataset::{write, Background, DatasetOptions, Summary};
+pub use dataset::{write, Background, CameraPath, DatasetOptions, Summary};
 pub use zoo::{build, DEFAULT_BVH, ZOO};
 
 use std::path::PathBuf;
