@@ -776,6 +776,23 @@ fn bad_captures_through_the_cli_exit_non_zero_and_write_nothing() {
     std::fs::remove_file(&mask).unwrap();
     run_fails_cleanly(&ns, &out, &["train_001"]);
     std::fs::write(&mask, saved).unwrap();
+    // A key tolerance that keys out nothing, or everything, is refused.
+    for t in ["0", "1.5"] {
+        let p = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
+            .args(["-q", "run"])
+            .arg(&ns)
+            .arg("--out")
+            .arg(&out)
+            .args(["--key", "green", "--key-tolerance", t])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&p.stderr);
+        assert!(
+            !p.status.success() && err.contains("--key-tolerance"),
+            "{err}"
+        );
+        assert!(!out.exists());
+    }
     // COLMAP: a truncated cameras.bin, and images.bin declaring more images than it holds.
     let cm = root.join("colmap");
     to_colmap(&orig, &cm, true);

@@ -24,6 +24,10 @@ pub struct Args {
     /// A studio backdrop colour instead of masks: green, blue or R,G,B.
     #[arg(long, value_parser = ChromaKey::parse, allow_hyphen_values = true)]
     pub key: Option<ChromaKey>,
+    /// How far from the --key colour (RGB distance, channels in 0..1) a pixel is still
+    /// background.
+    #[arg(long, value_name = "D", default_value_t = ChromaKey::TOLERANCE)]
+    pub key_tolerance: f32,
     /// Frames per second to take (default: every frame, up to --max-frames).
     #[arg(long)]
     pub fps: Option<f64>,
@@ -42,7 +46,11 @@ pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
         max_frames: a.max_frames,
         masks: a.masks.clone(),
         invert_masks: a.invert_masks,
-        key: a.key,
+        key: a
+            .key
+            .map(|k| k.with_tolerance(a.key_tolerance))
+            .transpose()
+            .map_err(anyhow::Error::msg)?,
     };
     let r = prepare(&a.video, &a.out, &o, &ui.sink())?;
     if a.json {

@@ -67,9 +67,13 @@ pub struct Common {
     #[arg(long)]
     pub invert_masks: bool,
     /// A studio backdrop colour, for frames with neither alpha nor a mask: green, blue or
-    /// R,G,B (0..1 or 0..255); pixels within 0.25 of it are background.
+    /// R,G,B (0..1 or 0..255); pixels within --key-tolerance of it are background.
     #[arg(long, value_parser = riggs::io::masks::ChromaKey::parse, allow_hyphen_values = true)]
     pub key: Option<riggs::io::masks::ChromaKey>,
+    /// How far from the --key colour (RGB distance, channels in 0..1) a pixel is still
+    /// background; the mask then ramps to the object over the same distance.
+    #[arg(long, value_name = "D", default_value_t = riggs::io::masks::ChromaKey::TOLERANCE)]
+    pub key_tolerance: f32,
     /// Frame rate of a capture whose frames carry no time (the clip length is their count
     /// over it). Default: the transforms.json's own `fps`, else --duration's rule.
     #[arg(long)]
@@ -90,7 +94,7 @@ pub struct Common {
 
 impl Common {
     /// The run's settings: the preset's, with these overrides.
-    pub fn config(&self) -> RunConfig {
+    pub fn config(&self) -> anyhow::Result<RunConfig> {
         let mut c = RunConfig::preset(if self.quick {
             Preset::Quick
         } else {
@@ -100,7 +104,11 @@ impl Common {
         c.duration = self.duration;
         c.masks = riggs::io::masks::MaskOptions {
             dir: self.masks.clone(),
-            key: self.key,
+            key: self
+                .key
+                .map(|k| k.with_tolerance(self.key_tolerance))
+                .transpose()
+                .map_err(anyhow::Error::msg)?,
             invert: self.invert_masks,
         };
         c.fps = self.fps;
@@ -122,13 +130,13 @@ impl Common {
         if let Some(w) = self.arap {
             *r = r.clone().with_arap(w);
         }
-        c
+        Ok(c)
     }
 }
 
 /// Runs `riggs reconstruct`.
 pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
-    let mut cfg = a.common.config();
+    let mut cfg = a.common.config()?;
     cfg.recon.checkpoint_every = a.checkpoint_every;
     let progress = ui.sink();
     let data = pipeline::load(

@@ -29,7 +29,7 @@ pub struct Args {
 
 /// Runs `riggs run`.
 pub fn run(a: Args, ui: &Ui) -> anyhow::Result<()> {
-    let mut cfg = a.common.config();
+    let mut cfg = a.common.config()?;
     if let Some(n) = a.finetune {
         cfg.finetune.iterations = n;
     }

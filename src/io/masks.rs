@@ -21,6 +21,16 @@ impl ChromaKey {
     /// Default tolerance of a named key.
     pub const TOLERANCE: f32 = 0.25;
 
+    /// The same key with another tolerance (RGB distance in (0, 1]).
+    pub fn with_tolerance(self, tolerance: f32) -> Result<ChromaKey, String> {
+        if !(tolerance > 0.0 && tolerance <= 1.0) {
+            return Err(format!(
+                "--key-tolerance {tolerance} must be an RGB distance in (0, 1]"
+            ));
+        }
+        Ok(ChromaKey { tolerance, ..self })
+    }
+
     /// `green`, `blue` or `R,G,B` (0..1 or 0..255).
     pub fn parse(s: &str) -> Result<ChromaKey, String> {
         let rgb = match s.trim().to_ascii_lowercase().as_str() {
