@@ -76,7 +76,7 @@ seed() { # seed TARGET: fill fuzz/corpus/TARGET when it is empty
     dnerf) "$py" tools/fuzz_pack.py "$SEEDS/data" "$c/tiny-dataset" --max-bytes 65536 ;;
     nerfstudio)
       printf '{"fl_x": 4, "fl_y": 4.5, "cx": 2, "cy": 2, "w": 4, "h": 4, "camera_model": "OPENCV", "k1": 0.1, "p2": 0.01, "fps": 24,\n "frames": [{"file_path": "images/a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]},\n  {"file_path": "images/a.png", "mask_path": "masks/a.png", "transform_matrix": [[0,0,1,3],[0,1,0,0],[-1,0,0,0],[0,0,0,1]]}]}\n' > "$c/opencv.json"
-      printf '{"fl_x": 4, "camera_model": "OPENCV_FISHEYE", "k1": 0.05, "k4": 0.001, "train_filenames": ["images/a.png"], "test_filenames": ["./images/a.png"],\n "frames": [{"file_path": "images/a.png", "time": 0, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]}, {"file_path": "images/a.png", "time": 1, "mask_path": "masks/b.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]}]}\n' > "$c/fisheye.json" ;;
+      printf '{"fl_x": 4, "camera_model": "OPENCV_FISHEYE", "k1": 0.05, "k4": 0.001, "train_filenames": ["images/a.png"], "test_filenames": ["./images/a.png"], "applied_transform": [[0,1,0,0],[1,0,0,0],[0,0,-1,0]], "ply_file_path": "points.ply",\n "frames": [{"file_path": "images/a.png", "time": 0, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]}, {"file_path": "images/a.png", "time": 1, "mask_path": "masks/b.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]}]}\n' > "$c/fisheye.json" ;;
     colmap)
       # Two cameras 3 units from the origin, looking at it, in COLMAP's text and binary forms.
       local m="$SEEDS/colmap" && mkdir -p "$m/txt/sparse" "$m/bin/sparse"

@@ -153,6 +153,12 @@ pub fn nerfstudio(data: &[u8]) -> Result<(), String> {
         "masks/a.png",
     );
     save(image::GrayImage::new(3, 3).into(), "masks/b.png");
+    // Sparse points for `ply_file_path` (read through `applied_transform`).
+    std::fs::write(
+        d.join("points.ply"),
+        "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 2 3\n",
+    )
+    .expect("the temporary folder is writable");
     std::fs::write(d.join("transforms.json"), data).expect("the temporary folder is writable");
     let cfg = ReconConfig::preset(Preset::Quick);
     outcome(load(&d, &cfg, &Default::default(), None))
