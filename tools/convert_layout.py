@@ -4,7 +4,8 @@ original: the same pictures and cameras must give the same run.
 
     python tools/convert_layout.py SRC DST --to nerfstudio
     python tools/convert_layout.py SRC DST --to colmap [--seed N]
-    python tools/convert_layout.py SRC DST --to dnerf-every8
+    python tools/convert_layout.py SRC DST --to dnerf-every8 [--yaw DEG]
+    python tools/convert_layout.py SRC DST --to colmap --no-turn
 
 nerfstudio: RGB frames without alpha and a `masks/` folder beside them (white = object),
 intrinsics as fl_x/fl_y/cx/cy, each frame's time, the splits as *_filenames.
@@ -18,7 +19,10 @@ spaced, as D-NeRF's training times are).
 
 dnerf-every8: the D-NeRF training frames alone, with the split riggs gives a COLMAP model
 (every 8th frame, i % 8 == 4, held out for testing): the reference the colmap layout is
-compared against. The `gt/` folder is copied into each layout, moved by the same similarity.
+compared against; --yaw turns its world about its up axis (Z, Blender's) by DEG degrees, and
+--no-turn leaves the COLMAP world's rotation out of the similarity: together they separate
+what the readers cost from what a world turned against the object's own axes costs. The `gt/`
+folder is copied into each layout, moved by the same similarity.
 """
 
 from __future__ import annotations
@@ -116,11 +120,13 @@ def quat_wxyz(m: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def to_colmap(src: Path, dst: Path, seed: int) -> tuple[np.ndarray, float, np.ndarray]:
+def to_colmap(src: Path, dst: Path, seed: int, turn: bool) -> tuple[np.ndarray, float, np.ndarray]:
     (dst / "images").mkdir(parents=True)
     (dst / "masks").mkdir()
     (dst / "sparse" / "0").mkdir(parents=True)
     rot, scale, offset = random_similarity(seed)
+    if not turn:
+        rot = np.eye(3)
     lines, size = [], None
     for i, f in enumerate(train_in_time_order(src)):
         name = f"frame_{i:04d}.png"
@@ -141,7 +147,14 @@ def to_colmap(src: Path, dst: Path, seed: int) -> tuple[np.ndarray, float, np.nd
     return rot, scale, offset
 
 
-def to_dnerf_every8(src: Path, dst: Path) -> None:
+def yaw(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+
+def to_dnerf_every8(src: Path, dst: Path, yaw_deg: float) -> tuple[np.ndarray, float, np.ndarray] | None:
+    turn = np.eye(4)
+    turn[:3, :3] = yaw(yaw_deg)
     frames = train_in_time_order(src)
     splits = {"train": [], "test": []}
     for i, f in enumerate(frames):
@@ -151,9 +164,11 @@ def to_dnerf_every8(src: Path, dst: Path) -> None:
         out = []
         for i, f in enumerate(fs):
             shutil.copy(image_path(src, f), dst / split / f"r_{i:03d}.png")
-            out.append({"file_path": f"./{split}/r_{i:03d}", "time": f["time"], "transform_matrix": f["transform_matrix"]})
+            m = (turn @ np.asarray(f["transform_matrix"], dtype=np.float64)).tolist()
+            out.append({"file_path": f"./{split}/r_{i:03d}", "time": f["time"], "transform_matrix": m})
         doc = {"camera_angle_x": fs[0]["camera_angle_x"], "frames": out}
         (dst / f"transforms_{split}.json").write_text(json.dumps(doc, indent=1))
+    return (turn[:3, :3], 1.0, np.zeros(3)) if yaw_deg else None
 
 
 def copy_gt(src: Path, dst: Path, sim: tuple[np.ndarray, float, np.ndarray] | None) -> None:
@@ -180,6 +195,8 @@ def main() -> int:
     ap.add_argument("dst", type=Path)
     ap.add_argument("--to", choices=["nerfstudio", "colmap", "dnerf-every8"], required=True)
     ap.add_argument("--seed", type=int, default=7, help="the COLMAP world's similarity")
+    ap.add_argument("--no-turn", action="store_true", help="COLMAP: scale and move the world, do not turn it")
+    ap.add_argument("--yaw", type=float, default=0.0, help="dnerf-every8: turn the world about Z by DEG")
     a = ap.parse_args()
     if a.dst.exists():
         shutil.rmtree(a.dst)
@@ -187,9 +204,9 @@ def main() -> int:
     if a.to == "nerfstudio":
         to_nerfstudio(a.src, a.dst)
     elif a.to == "colmap":
-        sim = to_colmap(a.src, a.dst, a.seed)
+        sim = to_colmap(a.src, a.dst, a.seed, not a.no_turn)
     else:
-        to_dnerf_every8(a.src, a.dst)
+        sim = to_dnerf_every8(a.src, a.dst, a.yaw)
     copy_gt(a.src, a.dst, sim)
     report = {"layout": a.to, "dst": str(a.dst)}
     if sim is not None:

@@ -19,7 +19,7 @@
 #           the cameras (tools/capture_check.py: against the truth), riggs run --quick on the
 #           prepared capture and on its true cameras
 #   layouts the CesiumMan video as nerfstudio and COLMAP datasets (tools/convert_layout.py),
-#           quick runs at three seeds against the D-NeRF original
+#           quick runs at six seeds against the D-NeRF original
 #   teleport the zoo filmed by a camera that jumps every frame (riggs synth --cameras teleport,
 #           RigGS' protocol), quick and default runs
 #   fuzz    tools/fuzz.sh all $FUZZ_SECONDS (600 unless set) per target; only when asked for
@@ -136,14 +136,20 @@ if want teleport; then
 fi
 if want layouts; then
   # The CesiumMan video in the other layouts: nerfstudio against the original, COLMAP (in a
-  # moved, scaled world) against the same training frames with COLMAP's split, three seeds each.
+  # moved, scaled world) against the same training frames with COLMAP's split, six seeds each
+  # (one run's figures move by a few tenths of a dB with the seed alone).
   stamp layouts "tools/convert_layout.py; riggs run DATASET --out DIR --quick --seed S --json"
   l="$OUT/layouts"
   for to in nerfstudio colmap dnerf-every8; do
     .venv/bin/python tools/convert_layout.py "$SHARED/data/video/cesiumman" "$l/data/$to" --to $to > "$l/$to.convert.json"
   done
-  for seed in 0 1 2; do
-    for d in dnerf nerfstudio dnerf-every8 colmap; do
+  # What the readers cost apart from what a world turned against the object's axes costs.
+  .venv/bin/python tools/convert_layout.py "$SHARED/data/video/cesiumman" "$l/data/colmap-unturned" --to colmap \
+    --no-turn > "$l/colmap-unturned.convert.json"
+  .venv/bin/python tools/convert_layout.py "$SHARED/data/video/cesiumman" "$l/data/dnerf-every8-yaw45" \
+    --to dnerf-every8 --yaw 45 > "$l/dnerf-every8-yaw45.convert.json"
+  for seed in 0 1 2 3 4 5; do
+    for d in dnerf nerfstudio dnerf-every8 colmap colmap-unturned dnerf-every8-yaw45; do
       data="$l/data/$d"; [[ $d == dnerf ]] && data="$SHARED/data/video/cesiumman"
       rm -rf "$l/run-$d-$seed"
       timed "$l/run-$d-$seed" "$l/$d-$seed.json" -- "$BIN" -q run "$data" --out "$l/run-$d-$seed" --quick --seed $seed --json

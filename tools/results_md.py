@@ -214,11 +214,13 @@ def layouts_section(d: Path) -> list[str]:
            "The CesiumMan video rewritten by tools/convert_layout.py: as nerfstudio (RGB frames and a masks folder, "
            "the original splits and times), and as a COLMAP text model (the training frames only, in a world "
            "turned, scaled and moved by a seeded similarity) beside the D-NeRF training frames with COLMAP's "
-           "split (every 8th held out), which is its reference. `riggs run --quick` at seeds 0, 1, 2: mean "
+           "split (every 8th held out), which is its reference; colmap-unturned: the same similarity without its "
+           "rotation; dnerf-every8-yaw45: the reference's world turned 45 degrees about its up axis. `riggs run --quick` at seeds 0 to 5: mean "
            "(min-max); diff: the layout's mean minus its reference's. Goal: within 0.3 dB.", "",
            "| layout | reference | node dB | skinned dB | diff node / skinned | joints | CD-J2J | s |",
            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    refs = {"dnerf": None, "nerfstudio": "dnerf", "dnerf-every8": None, "colmap": "dnerf-every8"}
+    refs = {"dnerf": None, "nerfstudio": "dnerf", "dnerf-every8": None, "colmap": "dnerf-every8",
+            "colmap-unturned": "dnerf-every8", "dnerf-every8-yaw45": "dnerf-every8"}
     means = {}
     for name, ref in refs.items():
         rs = runs(name)
