@@ -69,10 +69,12 @@ fn crafted_inputs_are_clear_errors() {
         br#"{"camera_angle_x": 0.7, "frames": [{"file_path": "./train/r_000", "time": 0.0, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}]}"#.to_vec(),
     )]);
     refused("dnerf", &dataset, "a dataset whose frame is missing");
-    // The nerfstudio target's folder: one 4x4 RGB frame, a matching mask and a 3x3 one.
+    // The nerfstudio target's folder: one 4x4 RGB frame, a matching mask and a 3x3 one; two
+    // cameras looking at the origin, so that the reader can place the object.
     let frame = |extra: &str| {
         format!(
-            r#"{{"fl_x": 4, "camera_model": "OPENCV", "k1": 0.1, "frames": [{{"file_path": "images/a.png", {extra} "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]}}]}}"#
+            r#"{{"fl_x": 4, "camera_model": "OPENCV", "k1": 0.1, "frames": [{{"file_path": "images/a.png", {extra} "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,3],[0,0,0,1]]}},
+              {{"file_path": "images/a.png", "mask_path": "masks/a.png", "transform_matrix": [[0,0,1,3],[0,1,0,0],[-1,0,0,0],[0,0,0,1]]}}]}}"#
         )
     };
     assert_eq!(

@@ -609,13 +609,28 @@ mod tests {
     fn nerfstudio_intrinsics() {
         let d = tmp("ns");
         save_image(&d.join("train/a.png"), &dot(4, 4)).unwrap();
+        // Two cameras looking at the origin, so that the reader can place the object.
         let json = r#"{"fl_x": 100, "fl_y": 90, "cx": 2.5, "cy": 1.5,
-            "frames": [{"file_path": "train/a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]}]}"#;
+            "frames": [{"file_path": "train/a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]},
+                       {"file_path": "train/a.png", "transform_matrix": [[0,0,1,2],[0,1,0,0],[-1,0,0,0],[0,0,0,1]]}]}"#;
         std::fs::write(d.join("transforms.json"), json).unwrap();
         let ds = read(&d, UpChoice::Auto).unwrap();
         let c = &ds.split("train")[0].camera;
         assert_eq!((c.fx, c.fy, c.cx, c.cy), (100.0, 90.0, 2.5, 1.5));
-        assert_eq!(c.position(), glam::Vec3::new(0.0, 0.0, 2.0));
+        // The camera as the file placed it, moved by the reader's placement and up turn.
+        let want = ds.world.point(
+            ds.placement
+                .point(glam::DVec3::new(0.0, 0.0, 2.0))
+                .as_vec3()
+                .to_array(),
+        );
+        assert!(c.position().distance(glam::Vec3::from(want)) < 1e-5);
+        assert!(!ds.placement.is_identity());
+        // One frame cannot place the object: a clear error, not a guess.
+        let one = r#"{"fl_x": 100, "frames": [{"file_path": "train/a.png", "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,2],[0,0,0,1]]}]}"#;
+        std::fs::write(d.join("transforms.json"), one).unwrap();
+        let e = read(&d, UpChoice::Auto).unwrap_err().to_string();
+        assert!(e.contains("fewer than two frames"), "{e}");
         std::fs::remove_dir_all(&d).unwrap();
     }
 
