@@ -186,6 +186,10 @@ pub fn colmap(data: &[u8]) -> Result<(), String> {
     use riggs::pipeline::{load, Preset, ReconConfig};
     let d = folder(data);
     for sub in ["images", "masks"] {
+        // The archive may have made a file of that name (a harness finding, not riggs').
+        if d.join(sub).is_file() {
+            std::fs::remove_file(d.join(sub)).expect("the temporary folder is writable");
+        }
         std::fs::create_dir_all(d.join(sub)).expect("the temporary folder is writable");
     }
     for k in 0..2 {
