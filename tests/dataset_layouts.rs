@@ -736,14 +736,16 @@ fn bad_colmap_models_are_clear_errors() {
     std::fs::remove_dir_all(&root).unwrap();
 }
 
-/// `riggs run` on `data`: it must fail, name every needle, and write nothing at `out`.
-fn run_fails_cleanly(data: &Path, out: &Path, needles: &[&str]) {
+/// `riggs run` on `data` with `extra` arguments: it must fail, name every needle, and write
+/// nothing at `out`.
+fn run_fails_cleanly(data: &Path, out: &Path, extra: &[&str], needles: &[&str]) {
     let p = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
         .args(["-q", "run"])
         .arg(data)
         .arg("--out")
         .arg(out)
         .args(["--quick", "--iterations", "5", "--finetune", "1"])
+        .args(extra)
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&p.stderr);
@@ -767,31 +769,23 @@ fn bad_captures_through_the_cli_exit_non_zero_and_write_nothing() {
     let json_path = ns.join("transforms.json");
     let good = std::fs::read(&json_path).unwrap();
     std::fs::write(&json_path, &good[..good.len() / 2]).unwrap();
-    run_fails_cleanly(&ns, &out, &["transforms.json", "line"]);
+    run_fails_cleanly(&ns, &out, &[], &["transforms.json", "line"]);
     std::fs::write(&json_path, &good).unwrap();
     let mask = ns.join("masks/train_001.png");
     let saved = std::fs::read(&mask).unwrap();
     image::GrayImage::new(7, 3).save(&mask).unwrap();
-    run_fails_cleanly(&ns, &out, &["train_001.png", "7x3"]);
+    run_fails_cleanly(&ns, &out, &[], &["train_001.png", "7x3"]);
     std::fs::remove_file(&mask).unwrap();
-    run_fails_cleanly(&ns, &out, &["train_001"]);
+    run_fails_cleanly(&ns, &out, &[], &["train_001"]);
     std::fs::write(&mask, saved).unwrap();
     // A key tolerance that keys out nothing, or everything, is refused.
     for t in ["0", "1.5"] {
-        let p = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
-            .args(["-q", "run"])
-            .arg(&ns)
-            .arg("--out")
-            .arg(&out)
-            .args(["--key", "green", "--key-tolerance", t])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&p.stderr);
-        assert!(
-            !p.status.success() && err.contains("--key-tolerance"),
-            "{err}"
+        run_fails_cleanly(
+            &ns,
+            &out,
+            &["--key", "green", "--key-tolerance", t],
+            &["--key-tolerance"],
         );
-        assert!(!out.exists());
     }
     // COLMAP: a truncated cameras.bin, and images.bin declaring more images than it holds.
     let cm = root.join("colmap");
@@ -799,11 +793,11 @@ fn bad_captures_through_the_cli_exit_non_zero_and_write_nothing() {
     let model = cm.join("sparse/0");
     let cams = std::fs::read(model.join("cameras.bin")).unwrap();
     std::fs::write(model.join("cameras.bin"), &cams[..cams.len() - 3]).unwrap();
-    run_fails_cleanly(&cm, &out, &["cameras.bin"]);
+    run_fails_cleanly(&cm, &out, &[], &["cameras.bin"]);
     std::fs::write(model.join("cameras.bin"), &cams).unwrap();
     let mut imgs = std::fs::read(model.join("images.bin")).unwrap();
     imgs[..8].copy_from_slice(&1000u64.to_le_bytes());
     std::fs::write(model.join("images.bin"), &imgs).unwrap();
-    run_fails_cleanly(&cm, &out, &["images.bin"]);
+    run_fails_cleanly(&cm, &out, &[], &["images.bin"]);
     std::fs::remove_dir_all(&root).unwrap();
 }

@@ -3,8 +3,8 @@
 //! undistortion are read (SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV and
 //! OPENCV_FISHEYE); poses are world-to-camera in OpenCV axes and become OpenGL
 //! camera-to-world, in the model's own world (arbitrary scale and origin; the dataset reader
-//! normalises it, `placement`). Times come from the frames' order (names sorted naturally); every 8th frame is held
-//! out for testing.
+//! normalises it, `placement`). Times come from the frames' order (names sorted naturally);
+//! every 8th frame is held out for testing.
 
 use super::dnerf::{image_size, Frame};
 use super::lens::Distortion;

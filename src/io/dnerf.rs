@@ -188,11 +188,8 @@ pub fn read_with(root: &Path, o: &DatasetOptions) -> Result<Dataset, IoError> {
         }
         // Reconstructed and app worlds have their own origin and scale: the object is moved
         // to the origin at the radius the presets were tuned on.
-        let all: Vec<(Frame, glam::DMat4)> = listing
-            .splits
-            .iter()
-            .flat_map(|(_, f)| f.iter().cloned())
-            .collect();
+        let all: Vec<&(Frame, glam::DMat4)> =
+            listing.splits.iter().flat_map(|(_, f)| f.iter()).collect();
         placement = normalisation(&all)?;
         metres_per_unit = (!listing.arbitrary_units).then_some(1.0 / placement.scale);
         raw = listing

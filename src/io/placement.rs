@@ -49,9 +49,11 @@ impl Similarity {
         (p - self.centre) * self.scale
     }
 
-    /// As a matrix on points.
-    pub fn matrix(&self) -> DMat4 {
-        DMat4::from_scale(DVec3::splat(self.scale)) * DMat4::from_translation(-self.centre)
+    /// A map of the file's world onto itself (a skinning matrix) in the normalised world:
+    /// `S M S^-1`, computed in f64.
+    pub fn world_map(&self, m: glam::Mat4) -> glam::Mat4 {
+        let s = DMat4::from_scale(DVec3::splat(self.scale)) * DMat4::from_translation(-self.centre);
+        (s * m.as_dmat4() * s.inverse()).as_mat4()
     }
 
     /// A point in f32 moved into the normalised world.
@@ -68,15 +70,15 @@ impl Similarity {
 }
 
 /// The object's centre (nearest point to the rays through the masks' centroids) and the
-/// scale that makes its radius [`OBJECT_RADIUS`], from up to [`PLACE_FRAMES`] frames spread over the
-/// capture. `frames` carry their camera-to-world in the file's world.
-pub fn normalisation(frames: &[(Frame, DMat4)]) -> Result<Similarity, IoError> {
+/// scale that makes its radius [`OBJECT_RADIUS`], from up to [`PLACE_FRAMES`] frames spread
+/// over the capture. `frames` carry their camera-to-world in the file's world.
+pub fn normalisation(frames: &[&(Frame, DMat4)]) -> Result<Similarity, IoError> {
     let Some(first) = frames.first() else {
         return Ok(Similarity::IDENTITY);
     };
     let step = frames.len().div_ceil(PLACE_FRAMES).max(1);
     let mut rays = Vec::new();
-    for (f, m) in frames.iter().step_by(step) {
+    for (f, m) in frames.iter().step_by(step).copied() {
         let img = super::dnerf::load_frame(f)?;
         let (mut sx, mut sy, mut sw) = (0.0f64, 0.0f64, 0.0f64);
         for (k, p) in img.pixels.iter().enumerate() {

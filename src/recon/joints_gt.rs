@@ -164,25 +164,24 @@ impl JointsGt {
     /// The same heads in riggs' world, turned by the dataset's `world` rotation (its
     /// cameras were turned by it on load).
     pub fn turn(&mut self, world: &crate::scene::up::WorldUp) {
-        if world.is_identity() {
-            return;
-        }
-        for s in self.splits.values_mut() {
-            for p in s.heads.iter_mut().flatten() {
-                *p = world.point(*p);
-            }
+        if !world.is_identity() {
+            self.map_heads(|p| world.point(p));
         }
     }
 
     /// The same heads in the dataset's normalised world (`placement` moved its cameras there
     /// on load; apply before [`JointsGt::turn`]).
     pub fn place(&mut self, placement: &crate::io::placement::Similarity) {
-        if placement.is_identity() {
-            return;
+        if !placement.is_identity() {
+            self.map_heads(|p| placement.point_f32(p));
         }
+    }
+
+    /// Every split's heads through `point`.
+    fn map_heads(&mut self, point: impl Fn([f32; 3]) -> [f32; 3]) {
         for s in self.splits.values_mut() {
             for p in s.heads.iter_mut().flatten() {
-                *p = placement.point_f32(*p);
+                *p = point(*p);
             }
         }
     }

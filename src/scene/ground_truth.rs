@@ -21,31 +21,25 @@ impl GroundTruth {
     /// turned by `world`'s rotation (a no-op when it is the identity, so Y-up data stays
     /// bit for bit).
     pub fn turn(&mut self, world: &super::up::WorldUp) {
-        if world.is_identity() {
-            return;
-        }
-        for p in self
-            .sequence
-            .positions
-            .iter_mut()
-            .chain(&mut self.joint_positions)
-            .chain(&mut self.skeleton.rest)
-        {
-            *p = world.point(*p);
-        }
-        for m in &mut self.joint_transforms {
-            *m = world
-                .world_map(glam::Mat4::from_cols_array(m))
-                .to_cols_array();
+        if !world.is_identity() {
+            self.map(|p| world.point(p), |m| world.world_map(m));
         }
     }
 
     /// The same truth in the dataset's normalised world (`placement` moved its cameras there
     /// on load): points moved, skinning transforms conjugated by the similarity.
     pub fn place(&mut self, placement: &crate::io::placement::Similarity) {
-        if placement.is_identity() {
-            return;
+        if !placement.is_identity() {
+            self.map(|p| placement.point_f32(p), |m| placement.world_map(m));
         }
+    }
+
+    /// Every position and rest joint through `point`, every skinning matrix through `map`.
+    fn map(
+        &mut self,
+        point: impl Fn([f32; 3]) -> [f32; 3],
+        map: impl Fn(glam::Mat4) -> glam::Mat4,
+    ) {
         for p in self
             .sequence
             .positions
@@ -53,13 +47,10 @@ impl GroundTruth {
             .chain(&mut self.joint_positions)
             .chain(&mut self.skeleton.rest)
         {
-            *p = placement.point_f32(*p);
+            *p = point(*p);
         }
-        let s = placement.matrix();
-        let s_inv = s.inverse();
         for m in &mut self.joint_transforms {
-            let m64 = glam::Mat4::from_cols_array(m).as_dmat4();
-            *m = (s * m64 * s_inv).as_mat4().to_cols_array();
+            *m = map(glam::Mat4::from_cols_array(m)).to_cols_array();
         }
     }
 
