@@ -22,6 +22,12 @@ def meta_line(d: Path) -> str:
     return f"Commit `{m['commit']}`, {m['cpu']} ({m['cores']} cores), {m['date']}: `{m['command']}`."
 
 
+def last_json(p: Path) -> dict:
+    """The last line of a file as JSON: tools that also log to stdout (Blender) print their
+    report last."""
+    return json.loads(p.read_text().strip().splitlines()[-1])
+
+
 def num(v, fmt="{:.2f}"):
     return "-" if v is None else fmt.format(v)
 
@@ -59,7 +65,7 @@ def video_rows(d: Path):
         a = {}
         ap = d / f"{name}.asset.json"
         if ap.is_file() and ap.stat().st_size:
-            a = json.loads(ap.read_text().strip().splitlines()[-1])
+            a = last_json(ap)
         yield name, json.loads(p.read_text()), a
 
 
@@ -153,8 +159,7 @@ def fuzz_totals_section(runs: Path) -> list[str]:
 def capture_section(d: Path) -> list[str]:
     cams = json.loads((d / "cameras.json").read_text())
     prep = json.loads((d / "prepare.json").read_text())
-    # Blender logs to stdout too: the script's report is the last line.
-    render = json.loads((d / "render.json").read_text().strip().splitlines()[-1])
+    render = last_json(d / "render.json")
     out = ["## A rendered handheld capture through riggs prepare", "", meta_line(d),
            f"CesiumMan filmed in a textured room by tools/render_capture.py ({render['frames']} frames, "
            f"{render['size']} px, {render['seconds']} s of Cycles); `riggs prepare` on its MP4 and masks: "
@@ -167,18 +172,29 @@ def capture_section(d: Path) -> list[str]:
            "Seeds 0, 1, 2: mean (min-max). Goal: within 1 dB and 1 point of CD-J2J of the true cameras' run.", "",
            "| cameras | node dB | skinned dB | joints | CD-J2J | s |", "| --- | --- | --- | --- | --- | --- |"]
     for name in ["prepared", "true"]:
-        rs = [json.loads(p.read_text().strip().splitlines()[-1]) for p in sorted(d.glob(f"run-{name}-[0-9].json"))]
+        rs = [last_json(p) for p in sorted(d.glob(f"run-{name}-[0-9].json"))]
         out.append(f"| {name} | {spread(rs, 'psnr_nodes')} | {spread(rs, 'psnr_skinned')} | {spread(rs, 'joints', '{:.0f}')} "
                    f"| {spread(rs, 'cd_j2j_pct')} | {spread(rs, 'seconds', '{:.0f}')} |")
     return out + [""]
 
 
+def values(rs: list[dict], key: str) -> list:
+    """`key` of every run that has it."""
+    return [r[key] for r in rs if r.get(key) is not None]
+
+
+def mean(rs: list[dict], key: str):
+    """Mean of `key` over runs, None when none has it."""
+    v = values(rs, key)
+    return sum(v) / len(v) if v else None
+
+
 def spread(rs: list[dict], key: str, fmt: str = "{:.2f}") -> str:
     """Mean (min-max) of `key` over runs, "-" when none has it."""
-    v = [r[key] for r in rs if r.get(key) is not None]
+    v = values(rs, key)
     if not v:
         return "-"
-    return f"{fmt.format(sum(v) / len(v))} ({fmt.format(min(v))}-{fmt.format(max(v))})"
+    return f"{fmt.format(mean(rs, key))} ({fmt.format(min(v))}-{fmt.format(max(v))})"
 
 
 def teleport_section(d: Path) -> list[str]:
@@ -194,7 +210,7 @@ def teleport_section(d: Path) -> list[str]:
             f = d / f"{c}-{p}.json"
             if not f.is_file():
                 continue
-            r = json.loads(f.read_text().strip().splitlines()[-1])
+            r = last_json(f)
             out.append(f"| {c} | {p} | {num(r['psnr_nodes'])} | {num(r['ssim_nodes'], '{:.3f}')} | {num(r['psnr_skinned'])} "
                        f"| {num(r['ssim_skinned'], '{:.3f}')} | {r['joints']} / {num(r['rig'].get('gt_moving_joints'), '{}')} "
                        f"| {num(r.get('cd_j2j_pct'))} | {r['seconds']:.0f} |")
@@ -202,13 +218,9 @@ def teleport_section(d: Path) -> list[str]:
 
 
 def layouts_section(d: Path) -> list[str]:
-    """The same video read from three layouts, three seeds each: mean (min-max)."""
+    """The same video read from several layouts, several seeds each: mean (min-max)."""
     def runs(name):
-        return [json.loads(p.read_text().strip().splitlines()[-1]) for p in sorted(d.glob(f"{name}-[0-9].json"))]
-
-    def mean(rs, key):
-        v = [r[key] for r in rs if r.get(key) is not None]
-        return sum(v) / len(v) if v else None
+        return [last_json(p) for p in sorted(d.glob(f"{name}-[0-9].json"))]
 
     out = ["## The same video from other layouts", "", meta_line(d),
            "The CesiumMan video rewritten by tools/convert_layout.py: as nerfstudio (RGB frames and a masks folder, "
