@@ -1,7 +1,15 @@
-"""How well COLMAP (through `riggs prepare`) recovered a rendered capture's cameras: the
-prepared dataset's camera centres aligned to the true ones by a similarity (Umeyama), then the
-largest rotation error in degrees and the largest centre error in % of the true camera path's
-extent, over frames matched by file name.
+"""How well COLMAP (through `riggs prepare`) recovered a rendered capture's cameras, over
+frames matched by file name: the prepared dataset's camera centres aligned to the true ones by a
+similarity (Umeyama), then the rotation error in degrees and the centre error in % of the true
+camera path's extent (mean and max); the same after a similarity whose rotation is fitted to the
+cameras' orientations as well ("pose-aligned"); and the relative rotation error between every
+pair of frames, which needs no alignment.
+
+A handheld path around an object is nearly planar, and centres on a plane (or a line) leave the
+alignment's turn about the path's long axis to noise: on the rendered CesiumMan capture the
+centres-only fit is turned 4.9 degrees from the orientations' fit while the cameras' own
+rotations agree with the truth to 1 degree. The pose-aligned similarity is the one that moves
+the true joints (--write-gt).
 
     .venv/bin/python tools/capture_check.py CAPTURE_DIR PREPARED_DIR [--write-gt]
 
@@ -33,6 +41,24 @@ def umeyama(src: np.ndarray, dst: np.ndarray):
     return s, r, md - s * r @ ms
 
 
+def angle(r: np.ndarray) -> float:
+    """The angle of rotation matrix r in degrees."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
+
+
+def pose_similarity(cg: np.ndarray, ct: np.ndarray, rg: list, rt: list):
+    """Scale s, rotation R, translation t with R the rotation nearest every R_true R_got^T
+    (the orientations fix it whatever the centres' layout), s and t then the least squares fit
+    of the centres."""
+    u, _, vt = np.linalg.svd(sum(b @ a.T for a, b in zip(rg, rt)))
+    fix = np.eye(3)
+    fix[2, 2] = np.sign(np.linalg.det(u @ vt))
+    r = u @ fix @ vt
+    a, b = cg - cg.mean(0), ct - ct.mean(0)
+    s = float(np.sum(b * (a @ r.T)) / np.sum(a * a))
+    return s, r, ct.mean(0) - s * r @ cg.mean(0)
+
+
 def poses(transforms: dict) -> dict:
     """File name -> (centre, rotation) of each frame."""
     out = {}
@@ -42,18 +68,32 @@ def poses(transforms: dict) -> dict:
     return out
 
 
+def errors(sim, names: list, truth: dict, got: dict, extent: float) -> tuple:
+    """Rotation errors (degrees) and centre errors (% of extent) of got moved by sim."""
+    s, r, t = sim
+    rot = [angle((r @ got[n][1]).T @ truth[n][1]) for n in names]
+    centre = [100 * np.linalg.norm(s * r @ got[n][0] + t - truth[n][0]) / extent for n in names]
+    return rot, centre
+
+
 def compare(truth: dict, got: dict) -> dict:
     names = sorted(set(truth) & set(got))
     ct = np.array([truth[n][0] for n in names])
     cg = np.array([got[n][0] for n in names])
-    s, r, t = umeyama(cg, ct)
-    aligned = (s * (r @ cg.T)).T + t
     extent = np.linalg.norm(ct.max(0) - ct.min(0))
-    rot = [np.degrees(np.arccos(np.clip((np.trace((r @ got[n][1]).T @ truth[n][1]) - 1) / 2, -1, 1)))
-           for n in names]
-    return {"similarity": (s, r, t), "frames": len(names), "rotation_deg_max": float(max(rot)), "rotation_deg_mean": float(np.mean(rot)),
-            "centre_pct_max": float(100 * np.linalg.norm(aligned - ct, axis=1).max() / extent),
-            "centre_pct_mean": float(100 * np.linalg.norm(aligned - ct, axis=1).mean() / extent)}
+    report = {"frames": len(names)}
+    centres = umeyama(cg, ct)
+    posed = pose_similarity(cg, ct, [got[n][1] for n in names], [truth[n][1] for n in names])
+    for tag, sim in (("", centres), ("_pose_aligned", posed)):
+        rot, centre = errors(sim, names, truth, got, extent)
+        report |= {f"rotation_deg_max{tag}": max(rot), f"rotation_deg_mean{tag}": float(np.mean(rot)),
+                   f"centre_pct_max{tag}": max(centre), f"centre_pct_mean{tag}": float(np.mean(centre))}
+    rel = [angle((got[a][1].T @ got[b][1]).T @ (truth[a][1].T @ truth[b][1]))
+           for i, a in enumerate(names) for b in names[i + 1:]]
+    report |= {"relative_rotation_deg_mean": float(np.mean(rel)) if rel else 0.0,
+               "relative_rotation_deg_max": float(max(rel)) if rel else 0.0,
+               "alignments_differ_deg": angle(centres[1].T @ posed[1]), "similarity": posed}
+    return report
 
 
 def write_gt(cap: Path, prep: Path, sim) -> None:

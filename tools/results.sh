@@ -112,8 +112,8 @@ if want capture; then
   timed "$c/prepare" "$c/prepare.json" -- "$BIN" -q prepare "$c/cesium/capture.mp4" --masks "$c/cesium/masks" \
     --out "$c/prepared" --json
   .venv/bin/python tools/capture_check.py "$c/cesium" "$c/prepared" --write-gt > "$c/cameras.json"
-  # Three seeds each: a 24-frame quick run's skeleton varies from seed to seed.
-  for seed in 0 1 2; do
+  # Six seeds each: a 24-frame quick run's skeleton varies from seed to seed.
+  for seed in 0 1 2 3 4 5; do
     for n in prepared true; do
       data="$c/prepared"; [[ $n == true ]] && data="$c/cesium"
       timed "$c/run-$n-$seed" "$c/run-$n-$seed.json" -- "$BIN" -q run "$data" --out "$c/run-$n-$seed" --quick --seed $seed --json

@@ -164,18 +164,34 @@ def capture_section(d: Path) -> list[str]:
            f"CesiumMan filmed in a textured room by tools/render_capture.py ({render['frames']} frames, "
            f"{render['size']} px, {render['seconds']} s of Cycles); `riggs prepare` on its MP4 and masks: "
            f"{prep['registered']} of {prep['frames']} frames registered by COLMAP in "
-           f"{sum(s for _, s in prep['seconds']):.1f} s. Its cameras against the true ones after a similarity "
-           f"alignment of the centres (tools/capture_check.py): rotation {cams['rotation_deg_mean']:.2f} degrees "
-           f"mean, {cams['rotation_deg_max']:.2f} max; centres {cams['centre_pct_mean']:.2f} % of the camera "
-           f"path mean, {cams['centre_pct_max']:.2f} max. `riggs run --quick` on both; the prepared run's "
-           "CD-J2J against the true joints moved into its world by that alignment (`capture_check.py --write-gt`). "
-           "Seeds 0, 1, 2: mean (min-max). Goal: within 1 dB and 1 point of CD-J2J of the true cameras' run.", "",
+           f"{sum(s for _, s in prep['seconds']):.1f} s. Its cameras against the true ones "
+           "(tools/capture_check.py), after a similarity alignment of the centres (Umeyama): rotation "
+           f"{cams['rotation_deg_mean']:.2f} degrees mean, {cams['rotation_deg_max']:.2f} max; centres "
+           f"{cams['centre_pct_mean']:.2f} % of the camera path mean, {cams['centre_pct_max']:.2f} max. The path is "
+           "nearly planar, which leaves that alignment's turn about the path's long axis to noise: a similarity "
+           f"whose rotation is fitted to the cameras' orientations too is turned {cams['alignments_differ_deg']:.1f} "
+           f"degrees from it, and after it the rotation error is {cams['rotation_deg_mean_pose_aligned']:.2f} degrees "
+           f"mean, {cams['rotation_deg_max_pose_aligned']:.2f} max, centres {cams['centre_pct_mean_pose_aligned']:.2f} % "
+           f"mean, {cams['centre_pct_max_pose_aligned']:.2f} max; between pairs of frames (no alignment) the "
+           f"rotation error is {cams['relative_rotation_deg_mean']:.2f} degrees mean, "
+           f"{cams['relative_rotation_deg_max']:.2f} max. `riggs run --quick` on both; the prepared run's CD-J2J "
+           "against the true joints moved into its world by the pose-aligned similarity (`capture_check.py "
+           f"--write-gt`). Seeds {seeds_text(d, 'run-true-')}: mean (min-max). Goal: within 1 dB and 1 point of "
+           "CD-J2J of the true cameras' run.", "",
            "| cameras | node dB | skinned dB | joints | CD-J2J | s |", "| --- | --- | --- | --- | --- | --- |"]
     for name in ["prepared", "true"]:
-        rs = [last_json(p) for p in sorted(d.glob(f"run-{name}-[0-9].json"))]
+        rs = [last_json(p) for p in sorted(d.glob(f"run-{name}-[0-9]*.json"))]
         out.append(f"| {name} | {spread(rs, 'psnr_nodes')} | {spread(rs, 'psnr_skinned')} | {spread(rs, 'joints', '{:.0f}')} "
                    f"| {spread(rs, 'cd_j2j_pct')} | {spread(rs, 'seconds', '{:.0f}')} |")
     return out + [""]
+
+
+def seeds_text(d: Path, prefix: str) -> str:
+    """The seeds of the reports d/PREFIX<seed>.json, as "0 to 5" or "0, 2"."""
+    seeds = sorted(int(p.stem[len(prefix):]) for p in d.glob(f"{prefix}[0-9]*.json"))
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]} to {seeds[-1]}"
+    return ", ".join(map(str, seeds))
 
 
 def values(rs: list[dict], key: str) -> list:

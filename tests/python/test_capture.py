@@ -56,11 +56,15 @@ def test_prepare_recovers_the_true_cameras(capture, prepared):
     assert len(got["frames"]) == FRAMES
     c = compare(poses(truth), poses(got))
     assert c["frames"] == FRAMES
-    rot_err, centre_err = c["rotation_deg_max"], c["centre_pct_max"]
-    print(f"COLMAP vs truth over {FRAMES} frames: rotation {rot_err:.3f} deg, centres {centre_err:.3f} % of the path")
-    # COLMAP calibrates the focal length itself (266 px for the true 277 at 320 px over this
-    # 110-degree arc) and the poses absorb it: 4.8 degrees, 2.0 % measured. Guards, not goals.
-    assert rot_err < 8.0, f"rotation error {rot_err:.2f} deg"
+    rot_err, centre_err = c["rotation_deg_max_pose_aligned"], c["centre_pct_max_pose_aligned"]
+    rel_err = c["relative_rotation_deg_max"]
+    print(f"COLMAP vs truth over {FRAMES} frames: rotation {rot_err:.3f} deg (pose-aligned; "
+          f"{c['rotation_deg_max']:.3f} aligned by the centres alone), {rel_err:.3f} deg between frames, "
+          f"centres {centre_err:.3f} % of the path")
+    # The path is nearly planar, so the centres alone leave the alignment's turn about its
+    # long axis loose (measured 4.9 degrees); the orientations fix it. Guards, not goals.
+    assert rot_err < 4.0, f"rotation error {rot_err:.2f} deg"
+    assert rel_err < 4.0, f"relative rotation error {rel_err:.2f} deg"
     assert centre_err < 5.0, f"centre error {centre_err:.2f} % of the camera path"
     info = json.loads(run_riggs("info", ds, "--json").stdout)
     assert info["kind"] == "nerfstudio" and info["cameras"] == FRAMES
@@ -70,7 +74,7 @@ def test_prepare_recovers_the_true_cameras(capture, prepared):
 
 def test_run_on_the_prepared_capture_matches_the_true_cameras(capture, prepared, tmp_path):
     ds, _ = prepared
-    # The true joints moved into the prepared world by the cameras' alignment.
+    # The true joints moved into the prepared world by the cameras' pose alignment.
     subprocess.run([sys.executable, str(TOOLS_DIR / "capture_check.py"), str(capture), str(ds), "--write-gt"],
                    check=True, capture_output=True)
     psnr, cd = {}, {}
