@@ -163,7 +163,25 @@ fn a_metric_capture_is_exported_at_its_own_size() {
     let extent = |r: &riggs::pipeline::RunReport| r.rig.diagonal;
     let ratio = extent(&r) * m / extent(&base);
     assert!((ratio / 2.5 - 1.0).abs() < 0.25, "extent ratio {ratio}");
-    // --scale replaces the capture's own.
+    // The rig folder keeps that size: re-exported without --scale, the asset is as large.
+    let rig_size = |dir: &Path| {
+        riggs::rig::Rig::load(&dir.join("rig"))
+            .unwrap()
+            .metres_per_unit
+    };
+    assert_eq!(rig_size(&out), Some(m));
+    assert_eq!(rig_size(&root.join("base")), None);
+    let again = root.join("again.glb");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
+        .args(["-q", "export"])
+        .arg(out.join("rig"))
+        .arg("--glb")
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!((glb_root_scale(&again) - m).abs() < 1e-6 * m);
+    // --scale replaces the capture's own, in the asset and in the rig folder.
     let mut fixed = cfg.clone();
     fixed.scale = Some(0.01);
     let r = run(
@@ -174,6 +192,7 @@ fn a_metric_capture_is_exported_at_its_own_size() {
     )
     .unwrap();
     assert_eq!(r.export_scale, 0.01);
+    assert_eq!(rig_size(&root.join("fixed")), Some(0.01f32 as f64));
     let _ = std::fs::remove_dir_all(&root);
 }
 

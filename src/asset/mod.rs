@@ -428,6 +428,7 @@ mod tests {
             gaussians: None,
             rest_frame: 0,
             surface: None,
+            metres_per_unit: None,
         }
     }
 

@@ -40,9 +40,11 @@ pub struct Args {
     /// Up axis of the data (glTF gets a root rotation for z; USD records it).
     #[arg(long, value_enum, default_value_t = Up::Y)]
     pub up: Up,
-    /// Metres per scene unit (glTF root scale, USD metersPerUnit).
-    #[arg(long, default_value_t = ExportOptions::default().scale)]
-    pub scale: f32,
+    /// Metres per scene unit (glTF root scale, USD metersPerUnit). Default: a rig folder's
+    /// own (rig.json's metres_per_unit: what `riggs run` exported it at, from a metric capture
+    /// or its --scale), else 1.
+    #[arg(long)]
+    pub scale: Option<f32>,
     /// Storage of glTF weights.
     #[arg(long, value_enum, default_value_t = Weights::Float)]
     pub weights: Weights,
@@ -115,11 +117,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.glb.is_some() || a.usd.is_some() || a.dump_out.is_some(),
         "nothing to write: give --glb and/or --usd"
     );
-    anyhow::ensure!(
-        a.scale.is_finite() && a.scale > 0.0,
-        "--scale {} must be a positive number",
-        a.scale
-    );
+    if let Some(scale) = a.scale {
+        anyhow::ensure!(
+            scale.is_finite() && scale > 0.0,
+            "--scale {scale} must be a positive number"
+        );
+    }
     anyhow::ensure!(
         (1..=64).contains(&a.max_influences),
         "--max-influences {} must be in 1..=64",
@@ -181,7 +184,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 Up::Y => UpAxis::Y,
                 Up::Z => UpAxis::Z,
             },
-            scale: a.scale,
+            scale: a.scale.unwrap_or_else(|| {
+                input
+                    .rig
+                    .as_ref()
+                    .and_then(|r| r.metres_per_unit)
+                    .map_or(ExportOptions::default().scale, |m| m as f32)
+            }),
             max_influences: a.max_influences,
             weight_format: match a.weights {
                 Weights::Float => WeightFormat::Float,

@@ -205,6 +205,13 @@ pub fn run(
     }
     let (sf, surface_report) = surface(&rig, &data, &cfg.surface, progress)?;
     rig.surface = Some(sf);
+    let scale = cfg
+        .scale
+        .map(f64::from)
+        .or(data.metres_per_unit)
+        .unwrap_or(1.0);
+    // A re-export of the rig folder keeps the size this run's asset has.
+    rig.metres_per_unit = (scale != 1.0).then_some(scale);
     let rig_dir = out.join("rig");
     rig.save(&rig_dir)?;
     crate::rig::plot::write_pictures(&rig, &rig_dir)?;
@@ -222,10 +229,7 @@ pub fn run(
         preview_width: cfg.preview_width,
     };
     let mut settings = cfg.export.clone();
-    settings.export.scale = cfg
-        .scale
-        .or(data.metres_per_unit.map(|m| m as f32))
-        .unwrap_or(1.0);
+    settings.export.scale = scale as f32;
     let (_, summary) = export(&input, &rig_dir, &settings, &targets).map_err(export_err)?;
     let bg = rec.trainer.config.background;
     let (ps, ss) = evaluate_skinned(&ft.model, &data.test, bg, data.duration.seconds, Some(out))?;

@@ -728,6 +728,7 @@ mod tests {
             gaussians: Some(Gaussians::from(&m.gaussians)),
             rest_frame: 0,
             surface: None,
+            metres_per_unit: None,
         }
     }
 

@@ -24,6 +24,9 @@ pub struct Rig {
     pub rest_frame: usize,
     /// A textured surface bound to the bones (the proxy mesh made for Gaussian rigs).
     pub surface: Option<Surface>,
+    /// Metres per rig unit when the rig's world has a known size (a metric capture, or a run's
+    /// `--scale`): an export's default scale, so a re-export keeps the object's real size.
+    pub metres_per_unit: Option<f64>,
 }
 
 /// A textured triangle surface at rest, skinned to the rig's bones: what the asset shows in
@@ -86,6 +89,8 @@ struct Header {
     files: Files,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     surface: Option<SurfaceHeader>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    metres_per_unit: Option<f64>,
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -255,6 +260,7 @@ impl Rig {
             gaussians,
             files,
             surface,
+            metres_per_unit: self.metres_per_unit,
         };
         let json = serde_json::to_vec_pretty(&h)
             .map_err(|e| IoError::format(dir.join(RIG_JSON), "json", e.to_string()))?;
@@ -305,6 +311,15 @@ impl Rig {
                 "times/parents/joint_names/rest_joints",
                 "lengths disagree with frames and joints",
             ));
+        }
+        if let Some(m) = h.metres_per_unit {
+            if !(m.is_finite() && m > 0.0) {
+                return Err(IoError::format(
+                    &jp,
+                    "metres_per_unit",
+                    format!("{m} is not a positive size"),
+                ));
+            }
         }
         if h.frames > 0 && h.rest_frame >= h.frames {
             return Err(IoError::format(
@@ -362,6 +377,7 @@ impl Rig {
             gaussians,
             rest_frame: h.rest_frame,
             surface,
+            metres_per_unit: h.metres_per_unit,
         };
         rig.validate()
             .map_err(|e| IoError::format(&jp, "contents", e))?;

@@ -541,6 +541,7 @@ impl<'a> Run<'a> {
             }),
             rest_frame,
             surface: None,
+            metres_per_unit: None,
         };
         let metrics = Metrics {
             joints: j,

@@ -82,6 +82,26 @@ fn rig_round_trips_through_its_folder_and_bad_files_are_refused() {
     r.rig.save(&dir).unwrap();
     let back = crate::rig::Rig::load(&dir).unwrap();
     assert_eq!(back, r.rig);
+    // The rig's size in metres travels with it; a size that is no size is named.
+    let mut sized = r.rig.clone();
+    sized.metres_per_unit = Some(0.25);
+    sized.save(&dir).unwrap();
+    assert_eq!(crate::rig::Rig::load(&dir).unwrap(), sized);
+    let json = std::fs::read_to_string(dir.join("rig.json")).unwrap();
+    for bad in ["0", "-1.0", "1e999"] {
+        let text = json.replace(
+            "\"metres_per_unit\": 0.25",
+            &format!("\"metres_per_unit\": {bad}"),
+        );
+        assert_ne!(text, json);
+        std::fs::write(dir.join("rig.json"), text).unwrap();
+        let e = crate::rig::Rig::load(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains("rig.json") && (e.contains("metres_per_unit") || e.contains("json")),
+            "{bad}: {e}"
+        );
+    }
+    r.rig.save(&dir).unwrap();
     std::fs::write(dir.join("weights.f32"), [0u8; 7]).unwrap();
     let e = crate::rig::Rig::load(&dir).unwrap_err().to_string();
     assert!(e.contains("weights.f32") && e.contains("bytes"), "{e}");
