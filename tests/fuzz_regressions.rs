@@ -64,6 +64,44 @@ fn crafted_inputs_are_clear_errors() {
     bad[at..at + 17].copy_from_slice(b"\"path\":\"rotatiox\"");
     assert_eq!(targets::gltf(&glb), Ok(()), "the unpatched file reads");
     refused("gltf", &bad, "a channel whose path is not a property");
+    // An embedded texture whose image lost its mimeType (same length, so the chunk sizes
+    // hold): the gltf crate's Image::source unwrapped it (a fuzz finding). The asset reads, its
+    // texture skipped with a note.
+    let mut png = Vec::new();
+    image::RgbaImage::from_pixel(2, 2, image::Rgba([200, 40, 40, 255]))
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    let textured = skinned_glb_with(Some(riggs_exporters::Material {
+        name: "skin".into(),
+        base_color_png: png,
+        texture_size: 2,
+        ..Default::default()
+    }));
+    let at = textured
+        .windows(10)
+        .position(|w| w == b"\"mimeType\"")
+        .expect("the texture's image has a mimeType");
+    let mut bad = textured.clone();
+    bad[at..at + 10].copy_from_slice(b"\"mimeTypx\"");
+    let dir = std::env::temp_dir().join(format!("riggs-texture-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (name, bytes, textured) in [("good.glb", &textured, true), ("bad.glb", &bad, false)] {
+        std::fs::write(dir.join(name), bytes).unwrap();
+        let g = riggs::io::gltf::read(&dir.join(name)).expect("the asset reads");
+        let m = g.asset.mesh.as_ref().and_then(|m| m.material.as_ref());
+        assert_eq!(
+            m.is_some_and(|m| !m.base_color_png.is_empty()),
+            textured,
+            "{name}"
+        );
+        assert_eq!(
+            g.notes.iter().any(|n| n.contains("mimeType")),
+            !textured,
+            "{name}: {:?}",
+            g.notes
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
     let dataset = targets::pack(&[(
         "transforms_train.json".into(),
         br#"{"camera_angle_x": 0.7, "frames": [{"file_path": "./train/r_000", "time": 0.0, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}]}"#.to_vec(),
@@ -106,6 +144,11 @@ fn crafted_inputs_are_clear_errors() {
 
 /// A two-joint skinned triangle with a rotation clip, as riggs writes it.
 fn skinned_glb() -> Vec<u8> {
+    skinned_glb_with(None)
+}
+
+/// `skinned_glb` with `material` on its triangle.
+fn skinned_glb_with(material: Option<riggs_exporters::Material>) -> Vec<u8> {
     use riggs_exporters::{
         write_glb, Channel, ChannelValues, Clip, Influences, Joint, ProxyMesh, SkinnedAsset, Trs,
     };
@@ -120,6 +163,12 @@ fn skinned_glb() -> Vec<u8> {
         mesh: Some(ProxyMesh {
             positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             indices: vec![0, 1, 2],
+            uvs: if material.is_some() {
+                vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+            } else {
+                Vec::new()
+            },
+            material,
             influences: Influences {
                 k: 1,
                 joints: vec![0, 1, 1],

@@ -575,23 +575,32 @@ impl<'a> Reader<'a> {
 
     /// `prim`'s material (None for glTF's default one), its base-colour texture in
     /// `base_color_png` when that is an embedded PNG on TEXCOORD_0.
-    fn material(&self, prim: &gltf::Primitive) -> Option<riggs_exporters::Material> {
+    fn material(&mut self, prim: &gltf::Primitive) -> Option<riggs_exporters::Material> {
         let mat = prim.material();
         mat.index()?;
         let pbr = mat.pbr_metallic_roughness();
         let png = pbr
             .base_color_texture()
             .filter(|info| info.tex_coord() == 0)
-            .and_then(|info| match info.texture().source().source() {
-                gltf::image::Source::View {
-                    view,
-                    mime_type: "image/png",
-                } => {
-                    let buf = self.buffers.get(view.buffer().index())?;
-                    buf.get(view.offset()..view.offset().checked_add(view.length())?)
-                        .map(<[u8]>::to_vec)
+            .and_then(|info| {
+                // From the image's JSON, not `Image::source`, which panics on a buffer view
+                // without the mimeType the spec requires (found by the gltf fuzz target).
+                let index = info.texture().source().index();
+                let image = self.doc.as_json().images.get(index)?;
+                let view = image.buffer_view?;
+                let Some(mime) = &image.mime_type else {
+                    self.notes.push(format!(
+                        "images[{index}]: a buffer view without the mimeType glTF requires; its texture is skipped"
+                    ));
+                    return None;
+                };
+                if mime.0 != "image/png" {
+                    return None;
                 }
-                _ => None,
+                let view = self.doc.views().nth(view.value())?;
+                let buf = self.buffers.get(view.buffer().index())?;
+                buf.get(view.offset()..view.offset().checked_add(view.length())?)
+                    .map(<[u8]>::to_vec)
             })
             .filter(|b| b.starts_with(b"\x89PNG\r\n\x1a\n"));
         let unit = |x: f32| {
