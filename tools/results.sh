@@ -148,8 +148,11 @@ if want layouts; then
     --no-turn > "$l/colmap-unturned.convert.json"
   .venv/bin/python tools/convert_layout.py "$SHARED/data/video/cesiumman" "$l/data/dnerf-every8-yaw45" \
     --to dnerf-every8 --yaw 45 > "$l/dnerf-every8-yaw45.convert.json"
-  for seed in 0 1 2 3 4 5; do
+  # Twelve seeds for the COLMAP goal's pair (six leave the standard error of their difference
+  # near 0.3 dB, the goal itself), six for the rest.
+  for seed in 0 1 2 3 4 5 6 7 8 9 10 11; do
     for d in dnerf nerfstudio dnerf-every8 colmap colmap-unturned dnerf-every8-yaw45; do
+      [[ $seed -ge 6 && $d != dnerf-every8 && $d != colmap ]] && continue
       data="$l/data/$d"; [[ $d == dnerf ]] && data="$SHARED/data/video/cesiumman"
       rm -rf "$l/run-$d-$seed"
       timed "$l/run-$d-$seed" "$l/$d-$seed.json" -- "$BIN" -q run "$data" --out "$l/run-$d-$seed" --quick --seed $seed --json

@@ -234,34 +234,53 @@ def teleport_section(d: Path) -> list[str]:
 
 
 def layouts_section(d: Path) -> list[str]:
-    """The same video read from several layouts, several seeds each: mean (min-max)."""
+    """The same video read from several layouts, several seeds each: mean (min-max), and each
+    layout's difference from its reference with the standard error of that difference."""
     def runs(name):
-        return [last_json(p) for p in sorted(d.glob(f"{name}-[0-9].json"))]
+        return [last_json(p) for p in sorted(d.glob(f"{name}-[0-9]*.json"))]
 
     out = ["## The same video from other layouts", "", meta_line(d),
            "The CesiumMan video rewritten by tools/convert_layout.py: as nerfstudio (RGB frames and a masks folder, "
            "the original splits and times), and as a COLMAP text model (the training frames only, in a world "
            "turned, scaled and moved by a seeded similarity) beside the D-NeRF training frames with COLMAP's "
            "split (every 8th held out), which is its reference; colmap-unturned: the same similarity without its "
-           "rotation; dnerf-every8-yaw45: the reference's world turned 45 degrees about its up axis. `riggs run --quick` at seeds 0 to 5: mean "
-           "(min-max); diff: the layout's mean minus its reference's. Goal: within 0.3 dB.", "",
-           "| layout | reference | node dB | skinned dB | diff node / skinned | joints | CD-J2J | s |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+           "rotation; dnerf-every8-yaw45: the reference's world turned 45 degrees about its up axis. `riggs run "
+           "--quick` at seeds 0, 1, ... (the seeds column): mean (min-max); diff: the layout's mean minus its "
+           "reference's, +- the standard error of that difference (one run's PSNR moves by a few tenths of a dB "
+           "with the seed alone). Goal: within 0.3 dB.", "",
+           "| layout | reference | seeds | node dB | skinned dB | diff node / skinned | joints | CD-J2J | s |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     refs = {"dnerf": None, "nerfstudio": "dnerf", "dnerf-every8": None, "colmap": "dnerf-every8",
             "colmap-unturned": "dnerf-every8", "dnerf-every8-yaw45": "dnerf-every8"}
-    means = {}
+    seen = {}
     for name, ref in refs.items():
         rs = runs(name)
         if not rs:
             continue
-        mn, ms = mean(rs, "psnr_nodes"), mean(rs, "psnr_skinned")
-        means[name] = (mn, ms)
+        seen[name] = rs
         diff = "-"
-        if ref in means and None not in means[ref] + (mn, ms):
-            diff = f"{mn - means[ref][0]:+.2f} / {ms - means[ref][1]:+.2f}"
-        out.append(f"| {name} | {ref or '-'} | {spread(rs, 'psnr_nodes')} | {spread(rs, 'psnr_skinned')} | {diff} "
-                   f"| {spread(rs, 'joints', '{:.0f}')} | {spread(rs, 'cd_j2j_pct')} | {spread(rs, 'seconds', '{:.0f}')} |")
+        if ref in seen:
+            parts = []
+            for key in ("psnr_nodes", "psnr_skinned"):
+                a, b = values(rs, key), values(seen[ref], key)
+                if not (a and b):
+                    break
+                se = (variance(a) / len(a) + variance(b) / len(b)) ** 0.5
+                parts.append(f"{sum(a) / len(a) - sum(b) / len(b):+.2f} +- {se:.2f}")
+            if len(parts) == 2:
+                diff = " / ".join(parts)
+        out.append(f"| {name} | {ref or '-'} | {len(rs)} | {spread(rs, 'psnr_nodes')} | {spread(rs, 'psnr_skinned')} "
+                   f"| {diff} | {spread(rs, 'joints', '{:.0f}')} | {spread(rs, 'cd_j2j_pct')} "
+                   f"| {spread(rs, 'seconds', '{:.0f}')} |")
     return out + [""]
+
+
+def variance(v: list) -> float:
+    """Sample variance (n - 1), 0 for fewer than two values."""
+    if len(v) < 2:
+        return 0.0
+    m = sum(v) / len(v)
+    return sum((x - m) ** 2 for x in v) / (len(v) - 1)
 
 
 def readme_table(d: Path) -> list[str]:
