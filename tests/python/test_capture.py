@@ -1,7 +1,8 @@
 """The real-capture path end to end: Blender films CesiumMan walking in a textured room with a
 handheld-like camera (tools/render_capture.py: an MP4, its masks, the true cameras and joints),
 `riggs prepare` turns the MP4 into a dataset with COLMAP's cameras, and those cameras are
-checked against the truth after a similarity alignment (Umeyama on the camera centres); then
+checked against the truth after a similarity alignment fitted to the cameras' orientations and
+centres, and frame to frame; then
 `riggs run --quick` runs on the prepared capture and on the same capture read with its true
 cameras. Bad videos get clear errors and leave nothing behind."""
 
