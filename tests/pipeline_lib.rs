@@ -181,6 +181,13 @@ fn a_metric_capture_is_exported_at_its_own_size() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!((glb_root_scale(&again) - m).abs() < 1e-6 * m);
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
+        .args(["info", "--json"])
+        .arg(out.join("rig"))
+        .output()
+        .unwrap();
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["metres_per_unit"].as_f64(), Some(m), "{info}");
     // --scale replaces the capture's own, in the asset and in the rig folder.
     let mut fixed = cfg.clone();
     fixed.scale = Some(0.01);

@@ -172,7 +172,8 @@ fn describe(p: &Path, up: riggs::scene::up::UpChoice) -> anyhow::Result<Value> {
                   "sliding_joints": r.animation.sliding().iter().filter(|s| **s).count(),
                   "elements": r.rest_points.len(), "triangles": r.faces.len(), "gaussians": r.gaussians.is_some(),
                   "influences": r.weights.k, "frames": t.len(), "rest_frame": r.rest_frame,
-                  "seconds": t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0)}),
+                  "seconds": t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0),
+                  "metres_per_unit": r.metres_per_unit}),
         );
     }
     let plys = mesh_seq::natural_files(p, &["ply"])?;
