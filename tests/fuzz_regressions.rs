@@ -56,12 +56,7 @@ fn crafted_inputs_are_clear_errors() {
     // A valid skinned GLB whose channel path is misspelt (same length, so the chunk sizes
     // hold): the gltf crate does not validate paths and unwrapped it (a fuzz finding).
     let glb = skinned_glb();
-    let at = glb
-        .windows(17)
-        .position(|w| w == b"\"path\":\"rotation\"")
-        .expect("the clip has a rotation channel");
-    let mut bad = glb.clone();
-    bad[at..at + 17].copy_from_slice(b"\"path\":\"rotatiox\"");
+    let bad = respelt(&glb, b"\"path\":\"rotation\"", b"\"path\":\"rotatiox\"");
     assert_eq!(targets::gltf(&glb), Ok(()), "the unpatched file reads");
     refused("gltf", &bad, "a channel whose path is not a property");
     // An embedded texture whose image lost its mimeType (same length, so the chunk sizes
@@ -77,12 +72,7 @@ fn crafted_inputs_are_clear_errors() {
         texture_size: 2,
         ..Default::default()
     }));
-    let at = textured
-        .windows(10)
-        .position(|w| w == b"\"mimeType\"")
-        .expect("the texture's image has a mimeType");
-    let mut bad = textured.clone();
-    bad[at..at + 10].copy_from_slice(b"\"mimeTypx\"");
+    let bad = respelt(&textured, b"\"mimeType\"", b"\"mimeTypx\"");
     let dir = std::env::temp_dir().join(format!("riggs-texture-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     for (name, bytes, textured) in [("good.glb", &textured, true), ("bad.glb", &bad, false)] {
@@ -140,6 +130,19 @@ fn crafted_inputs_are_clear_errors() {
         &targets::pack(&[("skeleton.json".into(), b"[".to_vec())]),
         "a truncated ground-truth file",
     );
+}
+
+/// `bytes` with the first `from` replaced by `to`, of the same length so that a GLB's chunk
+/// sizes still hold; `from` must be there.
+fn respelt(bytes: &[u8], from: &[u8], to: &[u8]) -> Vec<u8> {
+    assert_eq!(from.len(), to.len());
+    let at = bytes
+        .windows(from.len())
+        .position(|w| w == from)
+        .unwrap_or_else(|| panic!("{} is not in the file", String::from_utf8_lossy(from)));
+    let mut out = bytes.to_vec();
+    out[at..at + to.len()].copy_from_slice(to);
+    out
 }
 
 /// A two-joint skinned triangle with a rotation clip, as riggs writes it.

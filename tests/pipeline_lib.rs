@@ -143,6 +143,17 @@ fn glb_root_scale(path: &Path) -> f64 {
     doc["nodes"][root]["scale"][0].as_f64().unwrap_or(1.0)
 }
 
+/// The riggs binary run quietly with `args`; it must succeed.
+fn riggs_cli(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
+        .arg("-q")
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    o
+}
+
 #[test]
 fn a_metric_capture_is_exported_at_its_own_size() {
     let root = tmp("metric");
@@ -171,21 +182,15 @@ fn a_metric_capture_is_exported_at_its_own_size() {
     };
     assert_eq!(rig_size(&out), Some(m));
     assert_eq!(rig_size(&root.join("base")), None);
-    let again = root.join("again.glb");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
-        .args(["-q", "export"])
-        .arg(out.join("rig"))
-        .arg("--glb")
-        .arg(&again)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (again, rig_dir) = (root.join("again.glb"), out.join("rig"));
+    riggs_cli(&[
+        "export".as_ref(),
+        rig_dir.as_os_str(),
+        "--glb".as_ref(),
+        again.as_os_str(),
+    ]);
     assert!((glb_root_scale(&again) - m).abs() < 1e-6 * m);
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
-        .args(["info", "--json"])
-        .arg(out.join("rig"))
-        .output()
-        .unwrap();
+    let o = riggs_cli(&["info".as_ref(), "--json".as_ref(), rig_dir.as_os_str()]);
     let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(info["metres_per_unit"].as_f64(), Some(m), "{info}");
     // --scale replaces the capture's own, in the asset and in the rig folder.
@@ -226,12 +231,7 @@ fn a_folder_name_that_is_not_utf8_works_end_to_end() {
     let data = root.join("data");
     let out = root.join("run");
     let riggs = |args: &[&std::ffi::OsStr]| {
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_riggs"))
-            .arg("-q")
-            .args(args)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        riggs_cli(args);
     };
     let os = |s: &'static str| std::ffi::OsStr::new(s);
     riggs(&[

@@ -29,15 +29,21 @@ from pathlib import Path
 import numpy as np
 
 
+def nearest_rotation(m: np.ndarray):
+    """The rotation nearest m (a reflection folded out of the smallest singular direction),
+    and m's singular values signed as that rotation uses them."""
+    u, d, vt = np.linalg.svd(m)
+    fix = np.eye(3)
+    fix[2, 2] = np.sign(np.linalg.det(u @ vt))
+    return u @ fix @ vt, d * np.diag(fix)
+
+
 def umeyama(src: np.ndarray, dst: np.ndarray):
     """Scale s, rotation R, translation t minimising |s R src + t - dst|^2."""
     ms, md = src.mean(0), dst.mean(0)
     a, b = src - ms, dst - md
-    u, d, vt = np.linalg.svd(b.T @ a / len(src))
-    fix = np.eye(3)
-    fix[2, 2] = np.sign(np.linalg.det(u @ vt))
-    r = u @ fix @ vt
-    s = (d * np.diag(fix)).sum() / (a ** 2).sum(1).mean()
+    r, d = nearest_rotation(b.T @ a / len(src))
+    s = d.sum() / (a ** 2).sum(1).mean()
     return s, r, md - s * r @ ms
 
 
@@ -50,10 +56,7 @@ def pose_similarity(cg: np.ndarray, ct: np.ndarray, rg: list, rt: list):
     """Scale s, rotation R, translation t with R the rotation nearest every R_true R_got^T
     (the orientations fix it whatever the centres' layout), s and t then the least squares fit
     of the centres."""
-    u, _, vt = np.linalg.svd(sum(b @ a.T for a, b in zip(rg, rt)))
-    fix = np.eye(3)
-    fix[2, 2] = np.sign(np.linalg.det(u @ vt))
-    r = u @ fix @ vt
+    r, _ = nearest_rotation(sum(b @ a.T for a, b in zip(rg, rt)))
     a, b = cg - cg.mean(0), ct - ct.mean(0)
     s = float(np.sum(b * (a @ r.T)) / np.sum(a * a))
     return s, r, ct.mean(0) - s * r @ cg.mean(0)

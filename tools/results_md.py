@@ -266,7 +266,7 @@ def layouts_section(d: Path) -> list[str]:
                 if not (a and b):
                     break
                 se = (variance(a) / len(a) + variance(b) / len(b)) ** 0.5
-                parts.append(f"{sum(a) / len(a) - sum(b) / len(b):+.2f} +- {se:.2f}")
+                parts.append(f"{mean(rs, key) - mean(seen[ref], key):+.2f} +- {se:.2f}")
             if len(parts) == 2:
                 diff = " / ".join(parts)
         out.append(f"| {name} | {ref or '-'} | {len(rs)} | {spread(rs, 'psnr_nodes')} | {spread(rs, 'psnr_skinned')} "
